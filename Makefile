@@ -1,0 +1,47 @@
+# Two entry points: `make run` (the quick reproduction of the paper) and `make test`.
+# Both create .venv and install everything the project needs, system packages included.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+PROFILE ?= quick
+OUT ?= results/$(PROFILE)
+
+export MUJOCO_GL ?= osmesa
+export PYOPENGL_PLATFORM ?= osmesa
+
+.PHONY: run test install system lint bench clean
+
+run: $(STAMP)
+	$(BIN)/demoformer reproduce --profile $(PROFILE) --out $(OUT)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q tests
+
+install: $(STAMP)
+
+# libosmesa6: MuJoCo's software renderer for videos on a machine without a GPU.
+system:
+	@if ! ldconfig -p | grep -q libOSMesa; then \
+		if command -v apt-get >/dev/null; then \
+			SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+			$$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libosmesa6 ffmpeg >/dev/null; \
+		else echo "install libosmesa6 (OSMesa) with your system's package manager"; fi; \
+	fi
+
+$(STAMP): pyproject.toml | system
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e ".[ray,dev]"
+	touch $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+
+bench: $(STAMP)
+	for b in benchmarks/*.py; do $(BIN)/python $$b; done
+
+clean:
+	rm -rf $(VENV) results
