@@ -1,0 +1,225 @@
+"""The demonstration store (one self-describing HDF5 file per task), normalisation statistics,
+and the pairs (d_m, d_n) of demonstrations of one task that the L_bc loss is computed on."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+
+from demoformer.errors import UserError
+from demoformer.tasks import ACTION_DIM, CATEGORY_OF, OBS_DIM
+
+SCHEMA_VERSION = 1
+INDEX_NAME = "dataset.json"
+
+
+@dataclass
+class Demo:
+    """One successful expert demonstration of a task: observations, actions, rewards, seed."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    seed: int
+    task: str
+
+    @property
+    def length(self) -> int:
+        """Number of steps, up to and including the first success step."""
+        return len(self.obs)
+
+
+def task_file(data_dir: Path, task: str) -> Path:
+    """The HDF5 file that holds the demonstrations of ``task`` in ``data_dir``."""
+    return Path(data_dir) / f"{task}.hdf5"
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages that shape the data and the models, for provenance."""
+    versions = {}
+    for name in ("demoformer", "metaworld", "mujoco", "torch", "numpy", "h5py"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "unknown"
+    return versions
+
+
+def write_task_file(path: Path, task: str, demos: Sequence[Demo], attrs: dict) -> None:
+    """Write ``demos`` of ``task`` to ``path`` atomically (temporary name, fsync, rename)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        f.attrs["task"] = task
+        f.attrs["category"] = CATEGORY_OF.get(task, "unknown")
+        f.attrs["package_versions"] = json.dumps(package_versions())
+        for key, value in attrs.items():
+            f.attrs[key] = json.dumps(value) if isinstance(value, dict | list) else value
+        for i, demo in enumerate(sorted(demos, key=lambda d: d.seed)):
+            g = f.create_group(f"demo_{i:05d}")
+            g.create_dataset("obs", data=np.asarray(demo.obs, np.float32))
+            g.create_dataset("actions", data=np.asarray(demo.actions, np.float32))
+            g.create_dataset("rewards", data=np.asarray(demo.rewards, np.float32))
+            g.attrs.update(seed=int(demo.seed), success=True, length=demo.length)
+        f.flush()
+        os.fsync(f.id.get_vfd_handle())
+    os.replace(tmp, path)
+
+
+def read_task_file(path: Path) -> tuple[list[Demo], dict]:
+    """Read all demonstrations and the file attributes of a task file, or a one-line error."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: no such dataset file")
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: _decode_attr(v) for k, v in f.attrs.items()}
+            version = attrs.get("schema_version")
+            if version != SCHEMA_VERSION:
+                raise UserError(f"{path}: schema version {version}, expected {SCHEMA_VERSION}")
+            task = str(attrs["task"])
+            demos = [_read_demo(f[name], task) for name in sorted(f.keys())]
+    except UserError:
+        raise
+    except (OSError, KeyError, ValueError) as err:
+        raise UserError(f"{path}: not a readable demoformer HDF5 file ({err})") from None
+    return demos, attrs
+
+
+def _read_demo(group: h5py.Group, task: str) -> Demo:
+    obs, actions = group["obs"][()], group["actions"][()]
+    if obs.ndim != 2 or obs.shape[1] != OBS_DIM or actions.shape != (len(obs), ACTION_DIM):
+        raise ValueError(f"bad shapes in {group.name}: obs {obs.shape}, actions {actions.shape}")
+    return Demo(obs, actions, group["rewards"][()], int(group.attrs["seed"]), task)
+
+
+def _decode_attr(value):
+    if isinstance(value, bytes):
+        value = value.decode()
+    if isinstance(value, str) and value[:1] in "[{":
+        return json.loads(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+class DemoDataset:
+    """A dataset folder: one HDF5 file per task, read lazily and only for the tasks asked for."""
+
+    def __init__(self, data_dir: Path | str):
+        self.root = Path(data_dir)
+        if not self.root.is_dir():
+            raise UserError(f"{self.root}: no such dataset folder")
+        self._cache: dict[str, list[Demo]] = {}
+        self.loaded_tasks: list[str] = []
+
+    def available_tasks(self) -> list[str]:
+        """Tasks that have a file in this folder."""
+        return sorted(p.stem for p in self.root.glob("*.hdf5"))
+
+    def demos(self, task: str, k: int | None = None) -> list[Demo]:
+        """The demonstrations of ``task`` ordered by seed; the first ``k`` if ``k`` is given."""
+        if task not in self._cache:
+            path = task_file(self.root, task)
+            if not path.is_file():
+                raise UserError(f"{self.root}: no demonstrations of {task} (missing {path.name})")
+            self._cache[task] = read_task_file(path)[0]
+            self.loaded_tasks.append(task)
+        demos = self._cache[task]
+        if k is not None:
+            if k < 1:
+                raise UserError(f"the number of demonstrations must be at least 1, got {k}")
+            if k > len(demos):
+                raise UserError(f"{task}: {k} demonstrations asked for, {len(demos)} available")
+            demos = demos[:k]
+        return demos
+
+    def by_task(self, tasks: Iterable[str], k: int | None = None) -> dict[str, list[Demo]]:
+        """The demonstrations of several tasks, by task name."""
+        return {task: self.demos(task, k) for task in tasks}
+
+
+def normalization_stats(demos: Iterable[Demo]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dimension mean and standard deviation of the observations of ``demos``."""
+    obs = np.concatenate([d.obs for d in demos]).astype(np.float64)
+    return obs.mean(0).astype(np.float32), obs.std(0).astype(np.float32)
+
+
+@dataclass
+class PairBatch:
+    """A padded batch of pairs: the policy is conditioned on ``demo_*`` (d_n) and imitates the
+    actions of the episode ``obs``/``actions`` (d_m); masks are True on real steps."""
+
+    demo_obs: torch.Tensor
+    demo_actions: torch.Tensor
+    demo_mask: torch.Tensor
+    obs: torch.Tensor
+    actions: torch.Tensor
+    mask: torch.Tensor
+
+    def to(self, device: torch.device | str) -> PairBatch:
+        """The same batch on ``device``."""
+        return PairBatch(*(t.to(device, non_blocking=True) for t in vars(self).values()))
+
+    def __len__(self) -> int:
+        return self.obs.shape[0]
+
+
+def pad(arrays: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Stack variable-length [T, D] arrays into a zero-padded [B, T_max, D] tensor and a mask."""
+    t_max = max(len(a) for a in arrays)
+    out = np.zeros((len(arrays), t_max, arrays[0].shape[1]), np.float32)
+    mask = np.zeros((len(arrays), t_max), bool)
+    for i, a in enumerate(arrays):
+        out[i, : len(a)] = a
+        mask[i, : len(a)] = True
+    return torch.from_numpy(out), torch.from_numpy(mask)
+
+
+def collate_pairs(pairs: Sequence[tuple[Demo, Demo]]) -> PairBatch:
+    """Pad pairs (target d_m, conditioning d_n) into one batch."""
+    obs, mask = pad([m.obs for m, _ in pairs])
+    actions, _ = pad([m.actions for m, _ in pairs])
+    demo_obs, demo_mask = pad([n.obs for _, n in pairs])
+    demo_actions, _ = pad([n.actions for _, n in pairs])
+    return PairBatch(demo_obs, demo_actions, demo_mask, obs, actions, mask)
+
+
+def all_pairs(demos: Sequence[Demo]) -> list[tuple[Demo, Demo]]:
+    """Every ordered pair of distinct demonstrations; a lone demonstration pairs with itself."""
+    if len(demos) == 1:
+        return [(demos[0], demos[0])]
+    return [(m, n) for i, m in enumerate(demos) for j, n in enumerate(demos) if i != j]
+
+
+class PairSampler:
+    """Samples batches of pairs of one task's demonstrations, from a seeded generator."""
+
+    def __init__(self, demos_by_task: dict[str, list[Demo]], rng: np.random.Generator):
+        if not demos_by_task:
+            raise UserError("no tasks to sample demonstration pairs from")
+        self.demos_by_task = demos_by_task
+        self.tasks = sorted(demos_by_task)
+        self.rng = rng
+
+    def pair(self, task: str) -> tuple[Demo, Demo]:
+        """Two distinct demonstrations (d_m, d_n) of ``task`` (the same one if it is alone)."""
+        demos = self.demos_by_task[task]
+        if len(demos) == 1:
+            return demos[0], demos[0]
+        m, n = self.rng.choice(len(demos), size=2, replace=False)
+        return demos[m], demos[n]
+
+    def batch(self, batch_size: int, task: str | None = None) -> PairBatch:
+        """A batch of pairs of ``task``, or of tasks drawn uniformly per pair (multi-task)."""
+        tasks = [task] * batch_size if task else self.rng.choice(self.tasks, size=batch_size)
+        return collate_pairs([self.pair(str(t)) for t in tasks])
