@@ -47,7 +47,7 @@ def cmd_tasks(p: argparse.ArgumentParser) -> None:
     p.add_argument("--setting", help="print this setting's train / validation / test lists")
 
     def run(args) -> None:
-        from demoformer.tasks import ROLES, TASKS, CATEGORY_OF, get_setting, settings
+        from demoformer.tasks import CATEGORY_OF, ROLES, TASKS, get_setting, settings
 
         if args.setting:
             setting = get_setting(args.setting)
@@ -71,7 +71,7 @@ def cmd_tasks(p: argparse.ArgumentParser) -> None:
 def cmd_collect(p: argparse.ArgumentParser) -> None:
     """Collect (or top up) successful scripted-expert demonstrations."""
     p.add_argument("--tasks", required=True,
-                   help="task names, categories, SETTING:ROLE or 'all', comma-separated")  # fmt: skip
+                   help="comma-separated task names, categories, SETTING:ROLE, or all")  # fmt: skip
     p.add_argument("--num-demos", type=int, required=True, help="demonstrations per task")
     p.add_argument("--out", type=Path, required=True, help="dataset folder")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")

@@ -103,9 +103,8 @@ def _load_progress(out: Path, task: str, target: int, collection_seed: int) -> T
     if path.exists():
         demos, attrs = read_task_file(path)
         if attrs.get("collection_seed") != collection_seed:
-            raise UserError(
-                f"{path}: collected with --seed {attrs.get('collection_seed')}, not {collection_seed}"
-            )
+            found = attrs.get("collection_seed")
+            raise UserError(f"{path}: collected with --seed {found}, not {collection_seed}")
         progress.demos = demos
         progress.next_index = int(attrs["next_index"])
         progress.failures = int(attrs["failures"])

@@ -3,8 +3,8 @@ expert as a batched policy with the same ``reset`` / ``act`` interface as a lear
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
