@@ -186,7 +186,7 @@ def reset_to_seed(env, seed: int) -> np.ndarray:
 
 
 def demo_seed(collection_seed: int, index: int) -> int:
-    """The variation seed of demonstration ``index`` of a collection run with ``collection_seed``."""
+    """The variation seed of demonstration ``index`` of a collection with ``collection_seed``."""
     return DEMO_SEED_BASE + collection_seed * SEED_STRIDE + index
 
 
