@@ -8,12 +8,16 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
+SMALL_TASKS = ["reach-v3", "button-press-v3", "push-v3", "button-press-wall-v3",
+               "door-unlock-v3", "pick-place-v3"]  # fmt: skip
+
 
 @pytest.fixture(scope="session")
 def small_data(tmp_path_factory):
-    """Six scripted demonstrations each of three quick tasks (real Meta-World episodes)."""
+    """Six scripted demonstrations each of a few quick tasks (real Meta-World episodes): two
+    reach-to-pick-place train tasks, its two validation tasks, one of its test tasks, and push."""
     from demoformer.collect import collect
 
     out = tmp_path_factory.mktemp("data")
-    collect(["reach-v3", "button-press-v3", "push-v3"], 6, out, workers=2, progress_bar=False)
+    collect(SMALL_TASKS, 6, out, workers=2, progress_bar=False)
     return out

@@ -109,6 +109,42 @@ def cmd_info(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+@command
+def cmd_train(p: argparse.ArgumentParser) -> None:
+    """Pre-train a policy: Reptile, multi-task, or plain training on given tasks."""
+    from demoformer.config_args import add_dataclass_args
+    from demoformer.training.pretrain import TrainConfig
+
+    add_dataclass_args(p, TrainConfig)
+
+    def run(args) -> None:
+        from demoformer.config_args import from_args
+        from demoformer.training.pretrain import train
+
+        out = train(from_args(TrainConfig, args))
+        print(f"pre-trained run written to {out}")
+
+    p.set_defaults(run=run)
+
+
+@command
+def cmd_finetune(p: argparse.ArgumentParser) -> None:
+    """Fine-tune a pre-trained (or randomly initialised) policy on K demonstrations."""
+    from demoformer.config_args import add_dataclass_args
+    from demoformer.training.finetune import FinetuneConfig
+
+    add_dataclass_args(p, FinetuneConfig, required=("task",))
+
+    def run(args) -> None:
+        from demoformer.config_args import from_args
+        from demoformer.training.finetune import finetune
+
+        out = finetune(from_args(FinetuneConfig, args))
+        print(f"fine-tuned run written to {out}")
+
+    p.set_defaults(run=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every registered subcommand."""
     parser = _Parser(prog="demoformer", description=__doc__.splitlines()[0])

@@ -173,6 +173,19 @@ class PairBatch:
     def __len__(self) -> int:
         return self.obs.shape[0]
 
+    def rows(self, index: torch.Tensor) -> PairBatch:
+        """The pairs at ``index``, with padding beyond their longest sequences trimmed."""
+        t = int(self.mask[index].sum(1).max())
+        td = int(self.demo_mask[index].sum(1).max())
+        return PairBatch(
+            self.demo_obs[index, :td],
+            self.demo_actions[index, :td],
+            self.demo_mask[index, :td],
+            self.obs[index, :t],
+            self.actions[index, :t],
+            self.mask[index, :t],
+        )
+
 
 def pad(arrays: Sequence[np.ndarray]) -> tuple[torch.Tensor, torch.Tensor]:
     """Stack variable-length [T, D] arrays into a zero-padded [B, T_max, D] tensor and a mask."""

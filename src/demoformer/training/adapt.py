@@ -1,0 +1,92 @@
+"""Adaptation to one task: Adam steps on all pairs of its K demonstrations. The same procedure
+serves test-time fine-tuning and the validation fine-tuning of early stopping."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from demoformer.dataset import Demo, PairBatch, all_pairs, collate_pairs
+from demoformer.training.loss import batch_loss
+
+
+@dataclass
+class AdaptConfig:
+    """How a policy is fine-tuned on the demonstrations of one task."""
+
+    steps: int = 200
+    """Adam steps (0: no fine-tuning, the "without fine-tuning" baseline)."""
+    lr: float = 3e-4
+    """Adam learning rate."""
+    batch_size: int = 16
+    """Pairs per step (all pairs when there are fewer)."""
+    grad_clip: float = 1.0
+    """Maximum global gradient norm."""
+
+
+def make_adam(policy: torch.nn.Module, lr: float) -> torch.optim.Adam:
+    """The Adam optimiser that every training loop of the project uses."""
+    return torch.optim.Adam(policy.parameters(), lr=lr)
+
+
+def optimizer_step(
+    policy: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: PairBatch, grad_clip: float
+) -> float:
+    """One Adam step on the L_bc loss of ``batch``; returns the loss before the step."""
+    loss = batch_loss(policy, batch)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip)
+    optimizer.step()
+    return float(loss.detach())
+
+
+def adapt(
+    policy: torch.nn.Module,
+    demos: Sequence[Demo],
+    config: AdaptConfig,
+    rng: np.random.Generator,
+) -> list[float]:
+    """Fine-tune ``policy`` in place on all pairs of ``demos`` (a lone demo pairs with itself)."""
+    if config.steps == 0:
+        return []
+    device = next(policy.parameters()).device
+    pairs = collate_pairs(all_pairs(list(demos))).to(device)
+    policy.train()
+    optimizer = make_adam(policy, config.lr)
+    losses = []
+    order = np.empty(0, dtype=np.int64)
+    for _ in range(config.steps):
+        if len(order) < min(config.batch_size, len(pairs)):
+            order = np.concatenate([order, rng.permutation(len(pairs))])
+        take, order = order[: config.batch_size], order[config.batch_size :]
+        batch = pairs.rows(torch.from_numpy(take).to(device))
+        losses.append(optimizer_step(policy, optimizer, batch, config.grad_clip))
+    policy.eval()
+    return losses
+
+
+@torch.no_grad()
+def pairs_loss(policy: torch.nn.Module, pairs: list[tuple[Demo, Demo]], chunk: int = 64) -> float:
+    """L_bc of ``policy`` over ``pairs`` (per real step, as in ``bc_loss``), without gradients."""
+    device = next(policy.parameters()).device
+    was_training = policy.training
+    policy.eval()
+    total, steps = 0.0, 0
+    for start in range(0, len(pairs), chunk):
+        batch = collate_pairs(pairs[start : start + chunk]).to(device)
+        n = int(batch.mask.sum())
+        total += float(batch_loss(policy, batch)) * n
+        steps += n
+    policy.train(was_training)
+    return total / max(steps, 1)
+
+
+def heldout_pairs(adapt_demos: Sequence[Demo], heldout: Sequence[Demo]) -> list[tuple[Demo, Demo]]:
+    """Pairs that measure an adapted policy as it is used: imitate a held-out demonstration
+    while conditioned on one of the demonstrations it was adapted on."""
+    return [(m, n) for m in heldout for n in adapt_demos]

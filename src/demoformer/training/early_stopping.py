@@ -1,0 +1,83 @@
+"""Early stopping on validation tasks, shared by Reptile and multi-task pre-training: fine-tune a
+copy of the weights on each validation task (as at test time), measure L_bc on held-out pairs,
+keep the best weights by the sum over tasks, stop after ``patience`` evaluations without gain."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from demoformer.dataset import Demo
+from demoformer.training.adapt import AdaptConfig, adapt, heldout_pairs, pairs_loss
+
+
+@dataclass
+class ValidationData:
+    """Per validation task: the demonstrations to adapt on and the held-out ones."""
+
+    adapt: dict[str, list[Demo]]
+    heldout: dict[str, list[Demo]]
+
+    @classmethod
+    def split(cls, demos: dict[str, list[Demo]], num_adapt: int) -> ValidationData:
+        """The first ``num_adapt`` demonstrations of each task adapt; the rest are held out."""
+        return cls({t: d[:num_adapt] for t, d in demos.items()},
+                   {t: d[num_adapt:] for t, d in demos.items()})  # fmt: skip
+
+
+def validation_loss(
+    weights: dict[str, torch.Tensor],
+    scratch: torch.nn.Module,
+    data: ValidationData,
+    adapt_config: AdaptConfig,
+    seed: int,
+) -> dict[str, float]:
+    """Held-out L_bc per validation task after adapting a copy of ``weights`` to it."""
+    losses = {}
+    for i, task in enumerate(sorted(data.adapt)):
+        scratch.load_state_dict(weights)
+        adapt(scratch, data.adapt[task], adapt_config, np.random.default_rng([seed, i]))
+        losses[task] = pairs_loss(scratch, heldout_pairs(data.adapt[task], data.heldout[task]))
+    return losses
+
+
+@dataclass
+class EarlyStopping:
+    """Keeps the best weights seen and counts evaluations without improvement."""
+
+    patience: int
+    best_loss: float = math.inf
+    best_step: int = -1
+    bad_evaluations: int = 0
+    history: list[dict] = field(default_factory=list)
+    best_weights: dict[str, torch.Tensor] | None = None
+
+    def update(self, step: int, loss: float, weights: dict[str, torch.Tensor]) -> bool:
+        """Record an evaluation; keep a copy of ``weights`` if it is the best so far."""
+        improved = loss < self.best_loss
+        self.history.append({"step": step, "val_loss": loss, "best": improved})
+        if improved:
+            self.best_loss, self.best_step, self.bad_evaluations = loss, step, 0
+            self.best_weights = {k: v.detach().clone() for k, v in weights.items()}
+        else:
+            self.bad_evaluations += 1
+        return improved
+
+    @property
+    def should_stop(self) -> bool:
+        """True once ``patience`` evaluations in a row brought no improvement."""
+        return self.patience > 0 and self.bad_evaluations >= self.patience
+
+    def to_json(self) -> dict:
+        """The counters and curve (the best weights are saved as tensors beside them)."""
+        return dict(best_loss=self.best_loss, best_step=self.best_step,
+                    bad_evaluations=self.bad_evaluations, history=self.history)  # fmt: skip
+
+    def load_json(self, state: dict, best_weights: dict[str, torch.Tensor] | None) -> None:
+        """Restore what ``to_json`` wrote, and the best weights."""
+        self.best_loss, self.best_step = float(state["best_loss"]), int(state["best_step"])
+        self.bad_evaluations, self.history = int(state["bad_evaluations"]), state["history"]
+        self.best_weights = best_weights

@@ -1,0 +1,83 @@
+"""Run folders: the resolved configuration, the metrics log (JSON lines and TensorBoard) and
+the device choice."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import torch
+
+from demoformer.errors import UserError
+from demoformer.policies.checkpoint import write_bytes_atomic
+
+METRICS_FILE = "metrics.jsonl"
+CONFIG_FILE = "config.json"
+
+
+def write_json(path: Path, document: dict) -> None:
+    """Write ``document`` as indented JSON, atomically."""
+    write_bytes_atomic(Path(path), (json.dumps(document, indent=2, sort_keys=True) + "\n").encode())
+
+
+def read_json(path: Path) -> dict:
+    """A JSON file written by ``write_json``, or a one-line error."""
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise UserError(f"{path}: file not found") from None
+    except (OSError, json.JSONDecodeError) as err:
+        raise UserError(f"{path}: not readable JSON ({err})") from None
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` is CUDA when available, else the CPU; an unavailable CUDA is a clear error."""
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError("--device cuda asked for, but no CUDA device is available")
+    if name != "cpu" and not name.startswith("cuda"):
+        raise UserError(f"unknown device {name!r}; use cpu, cuda or auto")
+    return torch.device(name)
+
+
+class RunLogger:
+    """Appends metric records to ``metrics.jsonl`` and mirrors numbers to TensorBoard.
+
+    On resume the log is cut back to ``offset`` bytes (what the saved state had seen), so a
+    resumed run's log equals an uninterrupted one's.
+    """
+
+    def __init__(self, run_dir: Path, offset: int = 0, purge_step: int | None = None):
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.path = Path(run_dir) / METRICS_FILE
+        with open(self.path, "a+b") as f:
+            f.truncate(offset)
+        self.file = open(self.path, "a")
+        self.tb = SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=purge_step)
+
+    def log(self, record: dict) -> None:
+        """Write one record; its numeric fields go to TensorBoard at ``record['step']``."""
+        self.file.write(json.dumps(record) + "\n")
+        self.file.flush()
+        step = record.get("step", 0)
+        for key, value in record.items():
+            if key != "step" and isinstance(value, int | float) and math.isfinite(value):
+                self.tb.add_scalar(key, value, step)
+            elif isinstance(value, dict):
+                for sub, v in value.items():
+                    if isinstance(v, int | float):
+                        self.tb.add_scalar(f"{key}/{sub}", v, step)
+
+    @property
+    def offset(self) -> int:
+        """Bytes written so far (saved with the training state)."""
+        self.file.flush()
+        return self.path.stat().st_size
+
+    def close(self) -> None:
+        """Flush and close both logs."""
+        self.file.close()
+        self.tb.close()
