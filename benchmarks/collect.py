@@ -40,12 +40,19 @@ def collect_steps_per_s(workers: int) -> float:
 def main() -> None:
     raw = raw_steps_per_s()
     one, two = collect_steps_per_s(1), collect_steps_per_s(2)
-    print(json.dumps({"tasks": TASKS, "demos_per_task": DEMOS,
-                      "raw_steps_per_s": round(raw, 1),
-                      "collect_1_worker_steps_per_s": round(one, 1),
-                      "collect_2_workers_steps_per_s": round(two, 1),
-                      "ratio_1_worker_vs_raw": round(one / raw, 3),
-                      "ratio_2_workers_vs_raw": round(two / raw, 3)}))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "tasks": TASKS,
+                "demos_per_task": DEMOS,
+                "raw_steps_per_s": round(raw, 1),
+                "collect_1_worker_steps_per_s": round(one, 1),
+                "collect_2_workers_steps_per_s": round(two, 1),
+                "ratio_1_worker_vs_raw": round(one / raw, 3),
+                "ratio_2_workers_vs_raw": round(two / raw, 3),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -8,8 +8,14 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
-SMALL_TASKS = ["reach-v3", "button-press-v3", "push-v3", "button-press-wall-v3",
-               "door-unlock-v3", "pick-place-v3"]  # fmt: skip
+SMALL_TASKS = [
+    "reach-v3",
+    "button-press-v3",
+    "push-v3",
+    "button-press-wall-v3",
+    "door-unlock-v3",
+    "pick-place-v3",
+]
 
 
 @pytest.fixture(scope="session")

@@ -112,8 +112,20 @@ def test_top_up_and_worker_count_give_identical_files(tmp_path, small_data):
 
 def test_sigkill_midway_then_resume_matches_uninterrupted(tmp_path, small_data):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "demoformer.cli", "collect", "--tasks", "reach,push-v3",
-           "--num-demos", "6", "--out", str(out), "--workers", "2"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "demoformer.cli",
+        "collect",
+        "--tasks",
+        "reach,push-v3",
+        "--num-demos",
+        "6",
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+    ]
     proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 120
     while not list(out.glob("*.hdf5")) and time.time() < deadline and proc.poll() is None:
@@ -146,16 +158,22 @@ def _exit_code_and_error(argv, capsys) -> tuple[int, str]:
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["collect", "--tasks", "pick-plase", "--num-demos", "2", "--out", "{tmp}/x"],
-         "did you mean"),
+        (
+            ["collect", "--tasks", "pick-plase", "--num-demos", "2", "--out", "{tmp}/x"],
+            "did you mean",
+        ),
         (["collect", "--tasks", "reach", "--num-demos", "0", "--out", "{tmp}/x"], "at least 1"),
-        (["collect", "--tasks", "reach-v3", "--num-demos", "2", "--out", "{tmp}/file"],
-         "not a folder"),
-        (["collect", "--tasks", "reach-v3", "--num-demos", "2", "--out", "/proc/demoformer"],
-         "cannot create"),
+        (
+            ["collect", "--tasks", "reach-v3", "--num-demos", "2", "--out", "{tmp}/file"],
+            "not a folder",
+        ),
+        (
+            ["collect", "--tasks", "reach-v3", "--num-demos", "2", "--out", "/proc/demoformer"],
+            "cannot create",
+        ),
         (["tasks", "--setting", "within-pushh"], "did you mean within-push"),
     ],
-)  # fmt: skip
+)
 def test_bad_input_is_one_line_and_exit_2(argv, message, tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     code, err = _exit_code_and_error([a.replace("{tmp}", str(tmp_path)) for a in argv], capsys)
@@ -173,9 +191,14 @@ def _corrupt(kind: str, path):
             f.attrs["schema_version"] = 99
 
 
-@pytest.mark.parametrize("kind, message", [("truncated", "not a readable"),
-                                           ("not-hdf5", "not a readable"),
-                                           ("schema", "schema version 99")])  # fmt: skip
+@pytest.mark.parametrize(
+    "kind, message",
+    [
+        ("truncated", "not a readable"),
+        ("not-hdf5", "not a readable"),
+        ("schema", "schema version 99"),
+    ],
+)
 def test_corrupt_files_are_refused_and_left_alone(kind, message, tmp_path, small_data, capsys):
     out = tmp_path / "data"
     out.mkdir()

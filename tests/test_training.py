@@ -29,10 +29,21 @@ TINY = dict(d_model=32, max_demo_tokens=32, device="cpu")
 def tiny_config(small_data, tmp_path=None, **overrides) -> TrainConfig:
     """A seconds-long pre-training run on two reach tasks of reach-to-pick-place."""
     out = str(tmp_path / "run") if tmp_path else "unused"
-    values = dict(data=str(small_data), setting="reach-to-pick-place", out=out,
-                  tasks="reach-v3,button-press-v3", steps=40, eval_every=20, val_demos=2,
-                  val_heldout=2, val_steps=5, batch_size=8, inner_batch_size=8, inner_steps=4,
-                  **TINY)  # fmt: skip
+    values = dict(
+        data=str(small_data),
+        setting="reach-to-pick-place",
+        out=out,
+        tasks="reach-v3,button-press-v3",
+        steps=40,
+        eval_every=20,
+        val_demos=2,
+        val_heldout=2,
+        val_steps=5,
+        batch_size=8,
+        inner_batch_size=8,
+        inner_steps=4,
+        **TINY,
+    )
     values.update(overrides)
     return TrainConfig(**values)
 
@@ -83,9 +94,13 @@ class SineNet(torch.nn.Module):
 
     def __init__(self):
         super().__init__()
-        self.net = torch.nn.Sequential(torch.nn.Linear(1, 40), torch.nn.Tanh(),
-                                       torch.nn.Linear(40, 40), torch.nn.Tanh(),
-                                       torch.nn.Linear(40, 4))  # fmt: skip
+        self.net = torch.nn.Sequential(
+            torch.nn.Linear(1, 40),
+            torch.nn.Tanh(),
+            torch.nn.Linear(40, 40),
+            torch.nn.Tanh(),
+            torch.nn.Linear(40, 4),
+        )
 
     def forward(self, demo_obs, demo_actions, demo_mask, obs, mask):
         return self.net(obs[..., :1])
@@ -104,8 +119,13 @@ def test_reptile_beats_random_initialisation_on_sine_regression():
     torch.manual_seed(0)
     family = SineTasks(np.random.default_rng(0))
     net = SineNet()
-    reptile = Reptile(net, torch.optim.Adam(net.parameters(), lr=0.01), inner_steps=5,
-                      inner_batch_size=10, grad_clip=0)  # fmt: skip
+    reptile = Reptile(
+        net,
+        torch.optim.Adam(net.parameters(), lr=0.01),
+        inner_steps=5,
+        inner_batch_size=10,
+        grad_clip=0,
+    )
 
     class Sampler:
         def batch(self, size, task):
@@ -126,7 +146,9 @@ def test_reptile_beats_random_initialisation_on_sine_regression():
             random_losses.append(_post_adaptation_loss(SineNet(), held_out, task))
     # Reptile's initialisation adapts in 5 steps to under 60% of the random init's loss
     assert np.mean(reptile_losses) < 0.6 * np.mean(random_losses), (
-        np.mean(reptile_losses), np.mean(random_losses))  # fmt: skip
+        np.mean(reptile_losses),
+        np.mean(random_losses),
+    )
 
 
 def test_early_stopping_keeps_the_best_weights_and_stops_on_patience():
@@ -139,8 +161,16 @@ def test_early_stopping_keeps_the_best_weights_and_stops_on_patience():
 
 @pytest.mark.parametrize("arch", ["transformer", "lstm"])
 def test_training_lowers_the_loss(arch, small_data, tmp_path):
-    config = tiny_config(small_data, tmp_path, method="multitask", arch=arch, steps=300, lr=2e-3,
-                         eval_every=300, batch_size=8)  # fmt: skip
+    config = tiny_config(
+        small_data,
+        tmp_path,
+        method="multitask",
+        arch=arch,
+        steps=300,
+        lr=2e-3,
+        eval_every=300,
+        batch_size=8,
+    )
     before_policy = pretrain_module.build_policy(config.policy_config())
     dataset = DemoDataset(small_data)
     pairs = [p for t in ("reach-v3", "button-press-v3") for p in all_pairs(dataset.demos(t))]
@@ -168,11 +198,13 @@ def test_pretraining_never_loads_test_tasks(small_data, tmp_path, monkeypatch):
 
 def test_validation_curve_and_best_step_are_logged(small_data, tmp_path):
     train(tiny_config(small_data, tmp_path, method="reptile"), progress_bar=False)
-    records = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().split("\n")
-               if x]  # fmt: skip
+    records = [
+        json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().split("\n") if x
+    ]
     vals = [r for r in records if "val_loss" in r]
-    assert len(vals) >= 2 and all(set(r["val_per_task"]) == {"button-press-wall-v3",
-                                                           "door-unlock-v3"} for r in vals)  # fmt: skip
+    assert len(vals) >= 2 and all(
+        set(r["val_per_task"]) == {"button-press-wall-v3", "door-unlock-v3"} for r in vals
+    )
     best = min(vals, key=lambda r: r["val_loss"])
     _, meta = load_policy(tmp_path / "run")
     assert meta["best_step"] == best["step"] == records[-1]["best_step"]
@@ -220,8 +252,17 @@ def test_finetune_reads_only_its_k_demonstrations(small_data, tmp_path, monkeypa
         return original(policy, demos, config, rng)
 
     monkeypatch.setattr("demoformer.training.finetune.adapt", spy)
-    ft = finetune(FinetuneConfig(task="pick-place-v3", num_demos=2, data=str(small_data),
-                                 out=str(tmp_path / "ft"), run=str(pre), steps=5, device="cpu"))  # fmt: skip
+    ft = finetune(
+        FinetuneConfig(
+            task="pick-place-v3",
+            num_demos=2,
+            data=str(small_data),
+            out=str(tmp_path / "ft"),
+            run=str(pre),
+            steps=5,
+            device="cpu",
+        )
+    )
     first_two = DemoDataset(small_data).demos("pick-place-v3", 2)
     assert seen == [("pick-place-v3", d.seed) for d in first_two]
     stored, _ = read_task_file(ft / "demonstrations.hdf5")
@@ -234,9 +275,17 @@ def test_finetune_changes_weights_unless_steps_is_zero(small_data, tmp_path):
     pre = train(tiny_config(small_data, tmp_path, method="multitask", steps=20), progress_bar=False)
     base = load_tensors(pre / "model.safetensors")
     for steps in (0, 5):
-        ft = finetune(FinetuneConfig(task="pick-place-v3", num_demos=1, data=str(small_data),
-                                     out=str(tmp_path / f"ft{steps}"), run=str(pre), steps=steps,
-                                     device="cpu"))  # fmt: skip
+        ft = finetune(
+            FinetuneConfig(
+                task="pick-place-v3",
+                num_demos=1,
+                data=str(small_data),
+                out=str(tmp_path / f"ft{steps}"),
+                run=str(pre),
+                steps=steps,
+                device="cpu",
+            )
+        )
         tuned = load_tensors(ft / "model.safetensors")
         same = all(torch.equal(base[k], tuned[k]) for k in base)
         assert same == (steps == 0)
@@ -244,16 +293,36 @@ def test_finetune_changes_weights_unless_steps_is_zero(small_data, tmp_path):
 
 def test_random_init_and_both_architectures_finetune(small_data, tmp_path):
     for arch in ("transformer", "lstm"):
-        ft = finetune(FinetuneConfig(task="push-v3", num_demos=3, data=str(small_data),
-                                     out=str(tmp_path / arch), init="random", arch=arch,
-                                     steps=5, device="cpu"))  # fmt: skip
+        ft = finetune(
+            FinetuneConfig(
+                task="push-v3",
+                num_demos=3,
+                data=str(small_data),
+                out=str(tmp_path / arch),
+                init="random",
+                arch=arch,
+                steps=5,
+                device="cpu",
+            )
+        )
         policy, meta = load_policy(ft)
         assert policy.config.arch == arch and meta["init"] == "random"
 
 
 def test_finetune_cli_refuses_more_demos_than_available(small_data, tmp_path, capsys):
-    argv = ["finetune", "--task", "push-v3", "--num-demos", "7", "--data", str(small_data),
-            "--out", str(tmp_path / "ft"), "--init", "random"]  # fmt: skip
+    argv = [
+        "finetune",
+        "--task",
+        "push-v3",
+        "--num-demos",
+        "7",
+        "--data",
+        str(small_data),
+        "--out",
+        str(tmp_path / "ft"),
+        "--init",
+        "random",
+    ]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "7 demonstrations asked for, 6 available" in err and len(err.strip().splitlines()) == 1

@@ -60,8 +60,9 @@ def cmd_tasks(p: argparse.ArgumentParser) -> None:
         all_settings = settings()
         print(f"{'task':<28} {'category':<11} settings (role)")
         for task in TASKS:
-            roles = [f"{s.name}:{r}" for s in all_settings.values() for r in ROLES
-                     if task in s.role(r)]  # fmt: skip
+            roles = [
+                f"{s.name}:{r}" for s in all_settings.values() for r in ROLES if task in s.role(r)
+            ]
             print(f"{task:<28} {CATEGORY_OF[task]:<11} {' '.join(roles)}")
 
     p.set_defaults(run=run)
@@ -70,8 +71,11 @@ def cmd_tasks(p: argparse.ArgumentParser) -> None:
 @command
 def cmd_collect(p: argparse.ArgumentParser) -> None:
     """Collect (or top up) successful scripted-expert demonstrations."""
-    p.add_argument("--tasks", required=True,
-                   help="comma-separated task names, categories, SETTING:ROLE, or all")  # fmt: skip
+    p.add_argument(
+        "--tasks",
+        required=True,
+        help="comma-separated task names, categories, SETTING:ROLE, or all",
+    )
     p.add_argument("--num-demos", type=int, required=True, help="demonstrations per task")
     p.add_argument("--out", type=Path, required=True, help="dataset folder")
     p.add_argument("--workers", type=int, default=None, help="processes (default: CPU count)")
@@ -81,8 +85,9 @@ def cmd_collect(p: argparse.ArgumentParser) -> None:
         from demoformer.collect import collect
         from demoformer.tasks import resolve_tasks
 
-        added = collect(resolve_tasks(args.tasks), args.num_demos, args.out, args.workers,
-                        args.seed)  # fmt: skip
+        added = collect(
+            resolve_tasks(args.tasks), args.num_demos, args.out, args.workers, args.seed
+        )
         print(f"added {sum(added.values())} demonstrations to {len(added)} tasks in {args.out}")
 
     p.set_defaults(run=run)
@@ -103,8 +108,10 @@ def cmd_info(p: argparse.ArgumentParser) -> None:
             return
         print(f"{'task':<28} {'demos':>6} {'mean len':>9} {'max len':>8} {'expert ok':>10} schema")
         for r in rows:
-            print(f"{r['task']:<28} {r['demos']:>6} {r['mean_length']:>9.1f} {r['max_length']:>8}"
-                  f" {r['expert_success']:>10.1%} {r['schema_version']:>6}")  # fmt: skip
+            print(
+                f"{r['task']:<28} {r['demos']:>6} {r['mean_length']:>9.1f} {r['max_length']:>8}"
+                f" {r['expert_success']:>10.1%} {r['schema_version']:>6}"
+            )
 
     p.set_defaults(run=run)
 
@@ -150,8 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="demoformer", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, builder in COMMANDS.items():
-        p = sub.add_parser(name, help=builder.__doc__, description=builder.__doc__,
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)  # fmt: skip
+        p = sub.add_parser(
+            name,
+            help=builder.__doc__,
+            description=builder.__doc__,
+            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        )
         builder(p)
     return parser
 

@@ -89,8 +89,9 @@ def _metaworld_split(benchmark: str, num_validation: int, seed: int) -> Setting:
     """Meta-World's official ML10/ML45 train/test lists, with a seeded validation slice."""
     train, test = metaworld_benchmark_tasks(benchmark)
     validation = tuple(sorted(random.Random(seed).sample(sorted(train), num_validation)))
-    return _setting_from(benchmark.lower(), tuple(sorted(train)), validation, tuple(sorted(test)),
-                         _ML_NOTE)  # fmt: skip
+    return _setting_from(
+        benchmark.lower(), tuple(sorted(train)), validation, tuple(sorted(test)), _ML_NOTE
+    )
 
 
 @cache
@@ -108,8 +109,9 @@ def metaworld_benchmark_tasks(benchmark: str) -> tuple[tuple[str, ...], tuple[st
 def settings() -> dict[str, Setting]:
     """All transfer settings by name."""
     push, reach = CATEGORIES["push"], CATEGORIES["reach"]
-    within_push_test = _v3("push-wall", "sweep-into", "door-close", "faucet-open",
-                           "plate-slide-side")  # fmt: skip
+    within_push_test = _v3(
+        "push-wall", "sweep-into", "door-close", "faucet-open", "plate-slide-side"
+    )
     return {
         "within-push": _setting_from("within-push", push, _PUSH_VAL, within_push_test),
         "push-to-pick-place": _setting_from("push-to-pick-place", push, _PUSH_VAL, _PICK_TEST),

@@ -24,8 +24,10 @@ class ValidationData:
     @classmethod
     def split(cls, demos: dict[str, list[Demo]], num_adapt: int) -> ValidationData:
         """The first ``num_adapt`` demonstrations of each task adapt; the rest are held out."""
-        return cls({t: d[:num_adapt] for t, d in demos.items()},
-                   {t: d[num_adapt:] for t, d in demos.items()})  # fmt: skip
+        return cls(
+            {t: d[:num_adapt] for t, d in demos.items()},
+            {t: d[num_adapt:] for t, d in demos.items()},
+        )
 
 
 def validation_loss(
@@ -73,8 +75,12 @@ class EarlyStopping:
 
     def to_json(self) -> dict:
         """The counters and curve (the best weights are saved as tensors beside them)."""
-        return dict(best_loss=self.best_loss, best_step=self.best_step,
-                    bad_evaluations=self.bad_evaluations, history=self.history)  # fmt: skip
+        return dict(
+            best_loss=self.best_loss,
+            best_step=self.best_step,
+            bad_evaluations=self.bad_evaluations,
+            history=self.history,
+        )
 
     def load_json(self, state: dict, best_weights: dict[str, torch.Tensor] | None) -> None:
         """Restore what ``to_json`` wrote, and the best weights."""

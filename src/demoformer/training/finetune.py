@@ -96,11 +96,24 @@ def finetune(config: FinetuneConfig) -> Path:
     logger.close()
     seeds = [d.seed for d in demos]
     write_task_file(out / DEMOS_FILE, config.task, demos, {"source_data": str(config.data)})
-    write_json(out / CONFIG_FILE, asdict(config) | {"kind": "finetune", "demo_seeds": seeds,
-                                                     "policy": policy.config.to_dict()})  # fmt: skip
-    save_policy(out, policy, {"kind": "finetune", "task": config.task, "num_demos": len(demos),
-                              "demo_seeds": seeds, "init": config.init, "steps": config.steps,
-                              "pretrained_run": config.run or None,
-                              "pretrained_method": source.get("method"),
-                              "final_loss": losses[-1] if losses else None})  # fmt: skip
+    write_json(
+        out / CONFIG_FILE,
+        asdict(config)
+        | {"kind": "finetune", "demo_seeds": seeds, "policy": policy.config.to_dict()},
+    )
+    save_policy(
+        out,
+        policy,
+        {
+            "kind": "finetune",
+            "task": config.task,
+            "num_demos": len(demos),
+            "demo_seeds": seeds,
+            "init": config.init,
+            "steps": config.steps,
+            "pretrained_run": config.run or None,
+            "pretrained_method": source.get("method"),
+            "final_loss": losses[-1] if losses else None,
+        },
+    )
     return out

@@ -100,8 +100,16 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise UserError(f"unknown method {self.method!r}; choose from {', '.join(METHODS)}")
-        for name in ("steps", "batch_size", "inner_steps", "inner_batch_size", "meta_batch",
-                     "eval_every", "val_demos", "val_heldout"):  # fmt: skip
+        for name in (
+            "steps",
+            "batch_size",
+            "inner_steps",
+            "inner_batch_size",
+            "meta_batch",
+            "eval_every",
+            "val_demos",
+            "val_heldout",
+        ):
             if getattr(self, name) < 1:
                 raise UserError(f"--{name.replace('_', '-')} must be at least 1")
         if self.method == "single" and not self.tasks:
@@ -118,8 +126,12 @@ class TrainConfig:
 
     def adapt_config(self) -> AdaptConfig:
         """How validation tasks are fine-tuned (the test-time procedure)."""
-        return AdaptConfig(steps=self.val_steps, lr=self.val_lr, batch_size=self.batch_size,
-                           grad_clip=self.grad_clip)  # fmt: skip
+        return AdaptConfig(
+            steps=self.val_steps,
+            lr=self.val_lr,
+            batch_size=self.batch_size,
+            grad_clip=self.grad_clip,
+        )
 
 
 def _meta_lr(config: TrainConfig, step: int) -> float:
@@ -141,10 +153,12 @@ def train(config: TrainConfig, progress_bar: bool = True) -> Path:
     setting = get_setting(config.setting)
     train_tasks = resolve_tasks(config.tasks) if config.tasks else list(setting.train)
     dataset = DemoDataset(config.data)
-    train_demos = {t: d[: config.demos_per_task or None]
-                   for t, d in dataset.by_task(train_tasks).items()}  # fmt: skip
-    val_tasks = [] if config.method == "single" else [
-        t for t in setting.validation if t not in train_tasks]  # fmt: skip
+    train_demos = {
+        t: d[: config.demos_per_task or None] for t, d in dataset.by_task(train_tasks).items()
+    }
+    val_tasks = (
+        [] if config.method == "single" else [t for t in setting.validation if t not in train_tasks]
+    )
     need = config.val_demos + config.val_heldout
     for task, demos in dataset.by_task(val_tasks).items():
         if len(demos) < need:
@@ -162,9 +176,19 @@ def train(config: TrainConfig, progress_bar: bool = True) -> Path:
     scratch = build_policy(policy_config).to(device)
     rng = np.random.default_rng(config.seed)
     optimizer = make_adam(policy, config.inner_lr if config.method == "reptile" else config.lr)
-    reptile = (Reptile(policy, optimizer, config.inner_steps, config.inner_batch_size,
-                       config.meta_batch, config.keep_inner_optimizer, config.grad_clip)
-               if config.method == "reptile" else None)  # fmt: skip
+    reptile = (
+        Reptile(
+            policy,
+            optimizer,
+            config.inner_steps,
+            config.inner_batch_size,
+            config.meta_batch,
+            config.keep_inner_optimizer,
+            config.grad_clip,
+        )
+        if config.method == "reptile"
+        else None
+    )
     stopper = EarlyStopping(config.patience)
     step, offset = 0, 0
     if saved:
@@ -178,8 +202,12 @@ def train(config: TrainConfig, progress_bar: bool = True) -> Path:
         if reptile:
             reptile.sync_theta()
     out.mkdir(parents=True, exist_ok=True)
-    resolved = asdict(config) | {"train_tasks": train_tasks, "validation_tasks": val_tasks,
-                                 "policy": policy_config.to_dict(), "kind": "pretrain"}  # fmt: skip
+    resolved = asdict(config) | {
+        "train_tasks": train_tasks,
+        "validation_tasks": val_tasks,
+        "policy": policy_config.to_dict(),
+        "kind": "pretrain",
+    }
     write_json(out / CONFIG_FILE, resolved)
     logger = RunLogger(out, offset, purge_step=step if saved else None)
     sampler = PairSampler(train_demos, rng)
@@ -189,21 +217,37 @@ def train(config: TrainConfig, progress_bar: bool = True) -> Path:
         tensors = {f"model.{k}": v for k, v in policy.state_dict().items()} | opt_tensors
         if stopper.best_weights is not None:
             tensors |= {f"best.{k}": v for k, v in stopper.best_weights.items()}
-        info = dict(step=step, finished=finished, optimizer=opt_info, rng=rng_state(rng),
-                    early_stopping=stopper.to_json(), metrics_offset=logger.offset)  # fmt: skip
+        info = dict(
+            step=step,
+            finished=finished,
+            optimizer=opt_info,
+            rng=rng_state(rng),
+            early_stopping=stopper.to_json(),
+            metrics_offset=logger.offset,
+        )
         save_state(out, tensors, info)
 
     def validate() -> None:
         if not val_tasks:
             return
-        per_task = validation_loss(policy.state_dict(), scratch, validation,
-                                   config.adapt_config(), seed=config.seed + len(stopper.history))  # fmt: skip
+        per_task = validation_loss(
+            policy.state_dict(),
+            scratch,
+            validation,
+            config.adapt_config(),
+            seed=config.seed + len(stopper.history),
+        )
         total = sum(per_task.values())
         improved = stopper.update(step, total, policy.state_dict())
         logger.log({"step": step, "val_loss": total, "val_per_task": per_task, "best": improved})
 
-    bar = tqdm(total=config.steps, initial=step, unit="step", desc=f"train {config.method}",
-               disable=not progress_bar)  # fmt: skip
+    bar = tqdm(
+        total=config.steps,
+        initial=step,
+        unit="step",
+        desc=f"train {config.method}",
+        disable=not progress_bar,
+    )
     next_eval = (step // config.eval_every + 1) * config.eval_every
     policy.train()
     while step < config.steps and not stopper.should_stop:
@@ -211,8 +255,11 @@ def train(config: TrainConfig, progress_bar: bool = True) -> Path:
             order = [train_tasks[i] for i in rng.permutation(len(train_tasks))]
             losses = reptile.meta_epoch(sampler, order, _meta_lr(config, step), device)
         else:
-            losses = [optimizer_step(policy, optimizer, sampler.batch(config.batch_size).to(device),
-                                     config.grad_clip)]  # fmt: skip
+            losses = [
+                optimizer_step(
+                    policy, optimizer, sampler.batch(config.batch_size).to(device), config.grad_clip
+                )
+            ]
         step += len(losses)
         bar.update(len(losses))
         if reptile or step % 50 == 0:
@@ -226,13 +273,30 @@ def train(config: TrainConfig, progress_bar: bool = True) -> Path:
     bar.close()
     if stopper.best_weights is not None:
         policy.load_state_dict(stopper.best_weights)
-    logger.log({"step": step, "event": "done", "best_step": stopper.best_step,
-                "best_val_loss": stopper.best_loss if val_tasks else None,
-                "stopped_early": stopper.should_stop})  # fmt: skip
-    save_policy(out, policy, {"kind": "pretrain", "method": config.method, "setting": setting.name,
-                              "train_tasks": train_tasks, "validation_tasks": val_tasks,
-                              "best_step": stopper.best_step, "steps": step,
-                              "data": str(Path(config.data).resolve()), "seed": config.seed})  # fmt: skip
+    logger.log(
+        {
+            "step": step,
+            "event": "done",
+            "best_step": stopper.best_step,
+            "best_val_loss": stopper.best_loss if val_tasks else None,
+            "stopped_early": stopper.should_stop,
+        }
+    )
+    save_policy(
+        out,
+        policy,
+        {
+            "kind": "pretrain",
+            "method": config.method,
+            "setting": setting.name,
+            "train_tasks": train_tasks,
+            "validation_tasks": val_tasks,
+            "best_step": stopper.best_step,
+            "steps": step,
+            "data": str(Path(config.data).resolve()),
+            "seed": config.seed,
+        },
+    )
     checkpoint(finished=True)
     logger.close()
     return out

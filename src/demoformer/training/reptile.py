@@ -30,9 +30,16 @@ class Reptile:
     """The meta-learner: one parameter snapshot theta, an inner Adam optimiser reused across
     tasks, and an accumulator for meta-batches of several tasks."""
 
-    def __init__(self, policy: torch.nn.Module, optimizer: torch.optim.Optimizer,
-                 inner_steps: int, inner_batch_size: int, meta_batch: int = 1,
-                 keep_inner_optimizer: bool = False, grad_clip: float = 1.0):  # fmt: skip
+    def __init__(
+        self,
+        policy: torch.nn.Module,
+        optimizer: torch.optim.Optimizer,
+        inner_steps: int,
+        inner_batch_size: int,
+        meta_batch: int = 1,
+        keep_inner_optimizer: bool = False,
+        grad_clip: float = 1.0,
+    ):
         self.policy, self.optimizer = policy, optimizer
         self.params = [p for p in policy.parameters()]
         self.theta = [p.detach().clone() for p in self.params]
@@ -52,13 +59,18 @@ class Reptile:
         if not self.keep_inner_optimizer:
             reset_adam_state(self.optimizer)
         return [
-            optimizer_step(self.policy, self.optimizer,
-                           sampler.batch(self.inner_batch_size, task).to(device), self.grad_clip)
+            optimizer_step(
+                self.policy,
+                self.optimizer,
+                sampler.batch(self.inner_batch_size, task).to(device),
+                self.grad_clip,
+            )
             for _ in range(self.inner_steps)
-        ]  # fmt: skip
+        ]
 
-    def meta_epoch(self, sampler: PairSampler, tasks: list[str], meta_lr: float,
-                   device: torch.device) -> list[float]:  # fmt: skip
+    def meta_epoch(
+        self, sampler: PairSampler, tasks: list[str], meta_lr: float, device: torch.device
+    ) -> list[float]:
         """Visit every task once (in the order given); meta-update after each group of
         ``meta_batch`` tasks with the average of their W - theta. Returns the inner losses."""
         losses = []
