@@ -152,6 +152,111 @@ def cmd_finetune(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+@command
+def cmd_evaluate(p: argparse.ArgumentParser) -> None:
+    """Evaluate a fine-tuned run on simulated episodes: success rate, return, videos."""
+    p.add_argument("--run", type=Path, required=True, help="fine-tuned run folder")
+    p.add_argument("--task", default=None, help="task to run (default: the run's own task)")
+    p.add_argument("--episodes", type=_positive, default=100, help="episodes, each a variation")
+    p.add_argument("--seed", type=_non_negative, default=0, help="evaluation seed")
+    p.add_argument("--workers", type=_positive, default=1, help="processes")
+    p.add_argument("--video", type=_non_negative, default=0, help="render the first V episodes")
+    p.add_argument("--out", type=Path, default=None, help="folder for eval.json (default: --run)")
+    p.add_argument(
+        "--demo-select",
+        choices=("seed", "all"),
+        default="seed",
+        help="seed: one of the K demonstrations per episode; all: average over K",
+    )
+    p.add_argument("--max-steps", type=_positive, default=500, help="step limit per episode")
+    p.add_argument(
+        "--full-return",
+        action="store_true",
+        help="run episodes to the step limit, not to their first success",
+    )
+    p.add_argument(
+        "--allow-task-mismatch",
+        action="store_true",
+        help="evaluate on another task than the run's (transfer studies)",
+    )
+    p.add_argument("--device", default=None, help="cpu or cuda (default: cuda when available)")
+
+    def run(args) -> None:
+        from demoformer.evaluate import evaluate, format_table
+        from demoformer.policies.checkpoint import POLICY_FILE
+        from demoformer.tasks import resolve_tasks
+        from demoformer.training.run import read_json
+
+        task = args.task
+        if task is None:
+            task = read_json(args.run / POLICY_FILE).get("metadata", {}).get("task") or ""
+        result = evaluate(
+            args.run,
+            resolve_tasks(task)[0],
+            args.episodes,
+            seed=args.seed,
+            workers=args.workers,
+            demo_select=args.demo_select,
+            max_steps=args.max_steps,
+            stop_at_success=not args.full_return,
+            video=args.video,
+            out=args.out or args.run,
+            allow_task_mismatch=args.allow_task_mismatch,
+            device=args.device,
+        )
+        print(format_table(result))
+
+    p.set_defaults(run=run)
+
+
+@command
+def cmd_reproduce(p: argparse.ArgumentParser) -> None:
+    """Reproduce the paper's figures: the whole grid, resumable, local or on Ray."""
+    from demoformer.config_args import field_docs
+    from demoformer.experiments import PROFILES, Profile
+
+    docs = field_docs(Profile)
+    p.epilog = "profile fields (--set FIELD=VALUE): " + "; ".join(
+        f"{name} (quick: {getattr(PROFILES['quick'], name)}): {doc}" for name, doc in docs.items()
+    )
+    p.add_argument("--profile", choices=tuple(PROFILES), default="quick", help="sizes")
+    p.add_argument("--out", type=Path, required=True, help="results folder")
+    p.add_argument("--backend", choices=("local", "ray"), default="local", help="where units run")
+    p.add_argument("--address", default=None, help="address of an existing Ray cluster")
+    p.add_argument("--settings", default=None, help="comma-separated settings (also ml10, ml45)")
+    p.add_argument("--data", default=None, help="dataset folder (default: OUT/data)")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one profile field (repeatable)",
+    )
+
+    def run(args) -> None:
+        from demoformer.experiments import reproduce
+
+        out = reproduce(
+            args.profile, args.out, args.backend, args.address, args.settings, args.set, args.data
+        )
+        print(f"results, figures and REPORT.md written to {out}")
+
+    p.set_defaults(run=run)
+
+
+@command
+def cmd_report(p: argparse.ArgumentParser) -> None:
+    """Write figures, tables and REPORT.md from a results folder."""
+    p.add_argument("results", type=Path, help="folder holding results.csv")
+
+    def run(args) -> None:
+        from demoformer.report import write_report
+
+        print(f"report written to {write_report(args.results)}")
+
+    p.set_defaults(run=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every registered subcommand."""
     parser = _Parser(prog="demoformer", description=__doc__.splitlines()[0])

@@ -12,11 +12,17 @@ import torch
 
 from demoformer.dataset import DemoDataset, normalization_stats, write_task_file
 from demoformer.errors import UserError
-from demoformer.policies import build_policy, preset
+from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, load_policy, save_policy
 from demoformer.tasks import resolve_tasks
 from demoformer.training.adapt import AdaptConfig, adapt
-from demoformer.training.run import CONFIG_FILE, RunLogger, resolve_device, write_json
+from demoformer.training.run import (
+    CONFIG_FILE,
+    RunLogger,
+    resolve_device,
+    sized_policy_config,
+    write_json,
+)
 
 DEMOS_FILE = "demonstrations.hdf5"
 INITS = ("pretrained", "random")
@@ -42,6 +48,10 @@ class FinetuneConfig:
     """For --init random without --run: the architecture."""
     preset: str = "cpu"
     """For --init random without --run: the size preset."""
+    d_model: int = 0
+    """For --init random without --run: the width (0: the preset's)."""
+    max_demo_tokens: int = -1
+    """For --init random without --run: demonstration sub-sampling (-1: the preset's)."""
     steps: int = 200
     """Adam steps (0: no fine-tuning, the "without fine-tuning" baseline)."""
     lr: float = 3e-4
@@ -83,7 +93,9 @@ def finetune(config: FinetuneConfig) -> Path:
         if config.init == "random":
             policy = build_policy(policy.config)
     else:
-        policy = build_policy(preset(config.preset, config.arch))
+        policy = build_policy(
+            sized_policy_config(config.preset, config.arch, config.d_model, config.max_demo_tokens)
+        )
     if config.init == "random":
         policy.set_normalization(*normalization_stats(demos))
     policy.to(device)

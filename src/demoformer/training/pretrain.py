@@ -13,13 +13,19 @@ from tqdm import tqdm
 
 from demoformer.dataset import DemoDataset, PairSampler, normalization_stats
 from demoformer.errors import UserError
-from demoformer.policies import build_policy, preset
+from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
 from demoformer.tasks import get_setting, resolve_tasks
 from demoformer.training.adapt import AdaptConfig, make_adam, optimizer_step
 from demoformer.training.early_stopping import EarlyStopping, ValidationData, validation_loss
 from demoformer.training.reptile import Reptile
-from demoformer.training.run import CONFIG_FILE, RunLogger, resolve_device, write_json
+from demoformer.training.run import (
+    CONFIG_FILE,
+    RunLogger,
+    resolve_device,
+    sized_policy_config,
+    write_json,
+)
 from demoformer.training.state import (
     load_state,
     optimizer_from_tensors,
@@ -117,12 +123,7 @@ class TrainConfig:
 
     def policy_config(self):
         """The policy configuration: the preset with this run's overrides."""
-        overrides = {}
-        if self.d_model:
-            overrides.update(d_model=self.d_model, lstm_hidden=self.d_model, d_ff=2 * self.d_model)
-        if self.max_demo_tokens >= 0:
-            overrides["max_demo_tokens"] = self.max_demo_tokens
-        return preset(self.preset, self.arch, **overrides)
+        return sized_policy_config(self.preset, self.arch, self.d_model, self.max_demo_tokens)
 
     def adapt_config(self) -> AdaptConfig:
         """How validation tasks are fine-tuned (the test-time procedure)."""

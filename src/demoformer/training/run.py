@@ -31,6 +31,19 @@ def read_json(path: Path) -> dict:
         raise UserError(f"{path}: not readable JSON ({err})") from None
 
 
+def sized_policy_config(preset_name: str, arch: str, d_model: int = 0, max_demo_tokens: int = -1):
+    """A size preset with the command line's width (0: keep) and demonstration sub-sampling
+    (-1: keep) overrides; the LSTM's hidden size follows the width."""
+    from demoformer.policies import preset
+
+    overrides: dict = {}
+    if d_model:
+        overrides.update(d_model=d_model, lstm_hidden=d_model, d_ff=2 * d_model)
+    if max_demo_tokens >= 0:
+        overrides["max_demo_tokens"] = max_demo_tokens
+    return preset(preset_name, arch, **overrides)
+
+
 def resolve_device(name: str) -> torch.device:
     """``auto`` is CUDA when available, else the CPU; an unavailable CUDA is a clear error."""
     if name == "auto":

@@ -1,0 +1,114 @@
+"""Run a graph of independent units (a unit may wait for one other) on the local cores or on a
+Ray cluster. Both backends run the very same functions with the same arguments, single-threaded,
+so they give the same results."""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any
+
+from tqdm import tqdm
+
+from demoformer.errors import UserError
+
+BACKENDS = ("local", "ray")
+
+
+@dataclass
+class Unit:
+    """One piece of work: ``fn(*args)``, started once the unit named ``after`` has finished."""
+
+    key: str
+    fn: Callable[..., Any]
+    args: tuple
+    after: str | None = None
+
+
+class _Local:
+    """A process pool over the machine's cores."""
+
+    def __init__(self, workers: int):
+        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def submit(self, unit: Unit):
+        return self.pool.submit(unit.fn, *unit.args)
+
+    def wait_any(self, handles: list) -> list:
+        return list(wait(handles, return_when=FIRST_COMPLETED)[0])
+
+    def result(self, handle) -> Any:
+        return handle.result()
+
+    def close(self) -> None:
+        self.pool.shutdown(cancel_futures=True)
+
+
+class _Ray:
+    """Ray tasks of one CPU each, on a local instance or on the cluster at ``address``."""
+
+    def __init__(self, workers: int, address: str | None):
+        try:
+            import ray
+        except ImportError:
+            raise UserError("--backend ray needs Ray: pip install 'demoformer[ray]'") from None
+        self.ray = ray
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        self.remote = ray.remote(num_cpus=1, max_retries=1)(_call)
+
+    def submit(self, unit: Unit):
+        return self.remote.remote(unit.fn, unit.args)
+
+    def wait_any(self, handles: list) -> list:
+        return self.ray.wait(handles, num_returns=1)[0]
+
+    def result(self, handle) -> Any:
+        return self.ray.get(handle)
+
+    def close(self) -> None:
+        self.ray.shutdown()
+
+
+def _call(fn: Callable[..., Any], args: tuple) -> Any:
+    return fn(*args)
+
+
+def run_units(
+    units: list[Unit],
+    backend: str,
+    workers: int,
+    address: str | None = None,
+    on_result: Callable[[Unit, Any], None] | None = None,
+) -> dict[str, Any]:
+    """Run every unit as soon as the unit it waits for is done; returns results by key."""
+    if backend not in BACKENDS:
+        raise UserError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    executor = _Local(workers) if backend == "local" else _Ray(workers, address)
+    results: dict[str, Any] = {}
+    waiting = list(units)
+    running: dict[Any, Unit] = {}
+    bar = tqdm(total=len(units), unit="unit", desc=f"reproduce ({backend})")
+    try:
+        while waiting or running:
+            ready = [u for u in waiting if u.after is None or u.after in results]
+            for unit in ready:
+                waiting.remove(unit)
+                running[executor.submit(unit)] = unit
+            if not running:
+                missing = sorted({u.after for u in waiting})
+                raise UserError(f"units wait for unknown units: {', '.join(missing)}")
+            for handle in executor.wait_any(list(running)):
+                unit = running.pop(handle)
+                results[unit.key] = executor.result(handle)
+                bar.update(1)
+                if on_result:
+                    on_result(unit, results[unit.key])
+    finally:
+        bar.close()
+        executor.close()
+    return results

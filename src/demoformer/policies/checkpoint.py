@@ -1,0 +1,167 @@
+"""Safe, atomic policy checkpoints: tensors in safetensors, everything else in JSON; never pickle.
+
+A run directory holds ``model.safetensors`` (all parameters and buffers, including the
+observation normalisation; its metadata holds the JSON policy config) and ``policy.json``
+(policy config, normalisation statistics, package versions and the caller's metadata).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import safetensors
+import safetensors.torch
+import torch
+
+from demoformer.errors import UserError
+from demoformer.policies import DemoConditionedPolicy, PolicyConfig, build_policy
+
+MODEL_FILE = "model.safetensors"
+POLICY_FILE = "policy.json"
+FORMAT = "demoformer-policy-v1"
+VERSIONED_PACKAGES = ("torch", "numpy", "metaworld")
+
+
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to a temporary file next to ``path``, flush it to disk, then rename it."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def save_tensors_atomic(
+    path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None
+) -> None:
+    """Atomically save named tensors (copied to contiguous CPU tensors) as a safetensors file."""
+    cpu = {name: t.detach().to("cpu").contiguous() for name, t in tensors.items()}
+    write_bytes_atomic(Path(path), safetensors.torch.save(cpu, metadata=metadata))
+
+
+def _open_error(path: Path, exc: Exception) -> UserError:
+    detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return UserError(f"{path}: not a readable safetensors file ({detail})")
+
+
+def load_tensors(path: Path) -> dict[str, torch.Tensor]:
+    """The named CPU tensors of a safetensors file; ``UserError`` if missing or not safetensors."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: file not found")
+    try:
+        return safetensors.torch.load_file(path, device="cpu")
+    except Exception as exc:
+        raise _open_error(path, exc) from exc
+
+
+def read_tensor_metadata(path: Path) -> dict[str, str]:
+    """The string metadata of a safetensors file (empty if none); ``UserError`` if unreadable."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: file not found")
+    try:
+        with safetensors.safe_open(path, framework="pt") as f:
+            return dict(f.metadata() or {})
+    except Exception as exc:
+        raise _open_error(path, exc) from exc
+
+
+def package_versions() -> dict[str, str | None]:
+    """Installed versions of the packages that decide whether a checkpoint reproduces."""
+    versions: dict[str, str | None] = {}
+    for name in VERSIONED_PACKAGES:
+        try:
+            versions[name] = importlib_metadata.version(name)
+        except importlib_metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def save_policy(run_dir: Path, policy: DemoConditionedPolicy, metadata: dict[str, Any]) -> None:
+    """Write ``model.safetensors`` and ``policy.json`` into ``run_dir``, each atomically."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config = policy.config.to_dict()
+    save_tensors_atomic(
+        run_dir / MODEL_FILE,
+        policy.state_dict(),
+        metadata={"format": FORMAT, "policy_config": json.dumps(config, sort_keys=True)},
+    )
+    document = {
+        "format": FORMAT,
+        "policy_config": config,
+        "normalization": {
+            "obs_mean": policy.obs_mean.detach().cpu().tolist(),
+            "obs_std": policy.obs_std.detach().cpu().tolist(),
+        },
+        "versions": package_versions(),
+        "metadata": metadata,
+    }
+    text = json.dumps(document, indent=2, sort_keys=True) + "\n"
+    write_bytes_atomic(run_dir / POLICY_FILE, text.encode())
+
+
+def _read_policy_json(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise UserError(f"{path}: file not found")
+    try:
+        document = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UserError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(document, dict) or "policy_config" not in document:
+        raise UserError(f"{path}: not a policy file (no policy_config)")
+    return document
+
+
+def load_policy(
+    run_dir: Path, device: torch.device | str = "cpu"
+) -> tuple[DemoConditionedPolicy, dict[str, Any]]:
+    """Rebuild the policy saved by ``save_policy``: (policy in eval mode, the caller's metadata).
+
+    Raises ``UserError`` for a missing or corrupt file, missing or unexpected tensors, or a tensor
+    whose shape does not match the configuration.
+    """
+    run_dir = Path(run_dir)
+    json_path, model_path = run_dir / POLICY_FILE, run_dir / MODEL_FILE
+    document = _read_policy_json(json_path)
+    try:
+        config = PolicyConfig.from_dict(document["policy_config"])
+    except (UserError, TypeError) as exc:
+        raise UserError(f"{json_path}: bad policy_config ({exc})") from exc
+    tensors = load_tensors(model_path)
+    stored = read_tensor_metadata(model_path).get("policy_config")
+    if stored is not None and json.loads(stored) != config.to_dict():
+        raise UserError(f"{model_path}: its policy config differs from the one in {json_path}")
+    policy = build_policy(config)
+    expected = policy.state_dict()
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(expected))
+    if missing or unexpected:
+        raise UserError(
+            f"{model_path}: does not match its config "
+            f"(missing: {', '.join(missing[:5]) or 'none'}; "
+            f"unexpected: {', '.join(unexpected[:5]) or 'none'})"
+        )
+    for name, tensor in tensors.items():
+        if tensor.shape != expected[name].shape:
+            raise UserError(
+                f"{model_path}: tensor {name} has shape {list(tensor.shape)}, "
+                f"the config needs {list(expected[name].shape)}"
+            )
+    policy.load_state_dict(tensors, strict=True)
+    policy.to(device)
+    policy.eval()
+    return policy, document.get("metadata", {})
