@@ -24,23 +24,12 @@ from demoformer.backends import Unit, run_units
 from demoformer.dataset import package_versions
 from demoformer.errors import UserError
 from demoformer.policies.checkpoint import MODEL_FILE, write_bytes_atomic
+from demoformer.report import COLUMNS, write_report
 from demoformer.tasks import get_setting
 from demoformer.training.run import read_json, write_json
 
 INITS = ("random", "multitask", "multitask-noft", "reptile")
-RESULT_COLUMNS = [
-    "setting",
-    "init",
-    "arch",
-    "k",
-    "seed",
-    "task",
-    "success_rate",
-    "ci_low",
-    "ci_high",
-    "mean_return",
-    "episodes",
-]
+RESULT_COLUMNS = COLUMNS
 
 
 @dataclass
@@ -189,7 +178,7 @@ def resolve_profile(name: str, overrides: list[str], settings: str | None = None
         try:
             changes[key] = kind(value)
         except ValueError:
-            raise UserError(f"bad --set {item!r}: {key} takes a {kind.__name__}") from None
+            raise UserError(f"bad --set {item!r}: {key} must be of type {kind.__name__}") from None
     if settings:
         changes["settings"] = settings
     profile = dataclasses.replace(PROFILES[name], **changes)
@@ -397,7 +386,6 @@ def reproduce(
 ) -> Path:
     """Run (or resume) the whole reproduction into ``out`` and write its report."""
     from demoformer.collect import collect
-    import importlib
 
     start = time.monotonic()
     profile = resolve_profile(profile_name, overrides or [], settings)
@@ -444,7 +432,7 @@ def reproduce(
         write_json(info_path, info)
     info["finished"] = _now()
     write_json(info_path, info)
-    importlib.import_module("demoformer.report").write_report(out)
+    write_report(out)
     return out
 
 
