@@ -1,3 +1,20 @@
-"""demoformer: few-shot imitation learning with demonstration-conditioned transformers."""
+"""demoformer: few-shot imitation learning with demonstration-conditioned transformers,
+meta-trained with Reptile on Meta-World."""
+
+from __future__ import annotations
 
 __version__ = "0.1.0"
+__all__ = ["metaworld_agent", "evaluate", "__version__"]
+
+
+def __getattr__(name: str):
+    """Import the heavy entry points (torch, MuJoCo) only when they are used."""
+    if name == "metaworld_agent":
+        from demoformer.agent import metaworld_agent
+
+        return metaworld_agent
+    if name == "evaluate":
+        from demoformer.evaluate import evaluate
+
+        return evaluate
+    raise AttributeError(f"module 'demoformer' has no attribute {name!r}")

@@ -116,40 +116,30 @@ def cmd_info(p: argparse.ArgumentParser) -> None:
     p.set_defaults(run=run)
 
 
+def _config_command(p: argparse.ArgumentParser, config_cls, run_fn, what: str, required=()):
+    """Options from a configuration dataclass; running builds the config and calls ``run_fn``."""
+    from demoformer.config_args import add_dataclass_args, from_args
+
+    add_dataclass_args(p, config_cls, required=required)
+    p.set_defaults(
+        run=lambda args: print(f"{what} written to {run_fn(from_args(config_cls, args))}")
+    )
+
+
 @command
 def cmd_train(p: argparse.ArgumentParser) -> None:
     """Pre-train a policy: Reptile, multi-task, or plain training on given tasks."""
-    from demoformer.config_args import add_dataclass_args
-    from demoformer.training.pretrain import TrainConfig
+    from demoformer.training.pretrain import TrainConfig, train
 
-    add_dataclass_args(p, TrainConfig)
-
-    def run(args) -> None:
-        from demoformer.config_args import from_args
-        from demoformer.training.pretrain import train
-
-        out = train(from_args(TrainConfig, args))
-        print(f"pre-trained run written to {out}")
-
-    p.set_defaults(run=run)
+    _config_command(p, TrainConfig, train, "pre-trained run")
 
 
 @command
 def cmd_finetune(p: argparse.ArgumentParser) -> None:
     """Fine-tune a pre-trained (or randomly initialised) policy on K demonstrations."""
-    from demoformer.config_args import add_dataclass_args
-    from demoformer.training.finetune import FinetuneConfig
+    from demoformer.training.finetune import FinetuneConfig, finetune
 
-    add_dataclass_args(p, FinetuneConfig, required=("task",))
-
-    def run(args) -> None:
-        from demoformer.config_args import from_args
-        from demoformer.training.finetune import finetune
-
-        out = finetune(from_args(FinetuneConfig, args))
-        print(f"fine-tuned run written to {out}")
-
-    p.set_defaults(run=run)
+    _config_command(p, FinetuneConfig, finetune, "fine-tuned run", required=("task",))
 
 
 @command
@@ -183,9 +173,9 @@ def cmd_evaluate(p: argparse.ArgumentParser) -> None:
 
     def run(args) -> None:
         from demoformer.evaluate import evaluate, format_table
+        from demoformer.files import read_json
         from demoformer.policies.checkpoint import POLICY_FILE
         from demoformer.tasks import resolve_tasks
-        from demoformer.training.run import read_json
 
         task = args.task
         if task is None:

@@ -7,7 +7,6 @@ import json
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from importlib import metadata
 from pathlib import Path
 
 import h5py
@@ -15,6 +14,7 @@ import numpy as np
 import torch
 
 from demoformer.errors import UserError
+from demoformer.files import package_versions
 from demoformer.tasks import ACTION_DIM, CATEGORY_OF, OBS_DIM
 
 SCHEMA_VERSION = 1
@@ -40,17 +40,6 @@ class Demo:
 def task_file(data_dir: Path, task: str) -> Path:
     """The HDF5 file that holds the demonstrations of ``task`` in ``data_dir``."""
     return Path(data_dir) / f"{task}.hdf5"
-
-
-def package_versions() -> dict[str, str]:
-    """Versions of the packages that shape the data and the models, for provenance."""
-    versions = {}
-    for name in ("demoformer", "metaworld", "mujoco", "torch", "numpy", "h5py"):
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            versions[name] = "unknown"
-    return versions
 
 
 def write_task_file(path: Path, task: str, demos: Sequence[Demo], attrs: dict) -> None:

@@ -21,12 +21,11 @@ from pathlib import Path
 from typing import Any
 
 from demoformer.backends import Unit, run_units
-from demoformer.dataset import package_versions
 from demoformer.errors import UserError
-from demoformer.policies.checkpoint import MODEL_FILE, write_bytes_atomic
+from demoformer.files import package_versions, read_json, write_bytes_atomic, write_json
+from demoformer.policies.checkpoint import MODEL_FILE
 from demoformer.report import COLUMNS, write_report
 from demoformer.tasks import get_setting
-from demoformer.training.run import read_json, write_json
 
 INITS = ("random", "multitask", "multitask-noft", "reptile")
 RESULT_COLUMNS = COLUMNS

@@ -8,8 +8,8 @@ Only matplotlib and numpy are needed; the report never imports torch or Meta-Wor
 from __future__ import annotations
 
 import csv
+import io
 import json
-import os
 from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
@@ -19,6 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from demoformer.errors import UserError
+from demoformer.files import write_bytes_atomic
 
 RESULTS_FILE = "results.csv"
 META_FILE = "reproduce.json"
@@ -136,17 +137,6 @@ def per_task(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return sorted(cells, key=_sort_key)
 
 
-def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write`` on a temporary file next to ``path``, then rename it to ``path``."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _plot(rows: list[dict[str, Any]], path: str | Path, arms: list[Arm], title: str) -> None:
     """One panel per setting, success (%) against K with ±std error bars for each arm."""
     cells = aggregate(rows)
@@ -171,7 +161,9 @@ def _plot(rows: list[dict[str, Any]], path: str | Path, arms: list[Arm], title: 
         ncols = 2 * len(settings)
         fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncols=ncols)
     fig.suptitle(title)
-    _write_atomic(Path(path), lambda tmp: fig.savefig(tmp, format="png"))
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
+    write_bytes_atomic(Path(path), png.getvalue())
 
 
 def figure1(rows: list[dict[str, Any]], path: str | Path) -> None:
@@ -292,5 +284,5 @@ def write_report(directory: str | Path) -> Path:
     figure1(rows, directory / "figure1.png")
     figure2(rows, directory / "figure2.png")
     path = directory / "REPORT.md"
-    _write_atomic(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    write_bytes_atomic(path, text.encode("utf-8"))
     return path

@@ -161,19 +161,14 @@ def resolve_tasks(spec: str) -> list[str]:
     return out
 
 
-def make_env(task: str, render_size: int | None = None):
-    """A goal-observable Meta-World environment for ``task`` whose variations follow seeds.
-
-    With ``render_size`` the environment renders RGB frames of that size (for videos).
-    """
+def make_env(task: str):
+    """A goal-observable Meta-World environment for ``task`` whose variations follow seeds
+    (``reset_to_seed``); ``demoformer.video`` sets up rendering on it."""
     from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE as GOAL_OBSERVABLE
 
     if task not in CATEGORY_OF:
         raise UserError(f"unknown task {task!r}{_suggest(task, TASKS)}")
-    kwargs = {}
-    if render_size is not None:
-        kwargs = dict(render_mode="rgb_array", width=render_size, height=render_size)
-    env = GOAL_OBSERVABLE[f"{task}-goal-observable"](**kwargs)
+    env = GOAL_OBSERVABLE[f"{task}-goal-observable"]()
     env._freeze_rand_vec = False
     env.seeded_rand_vec = True
     env.max_path_length = MAX_EPISODE_STEPS

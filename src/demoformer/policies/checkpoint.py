@@ -8,9 +8,6 @@ observation normalisation; its metadata holds the JSON policy config) and ``poli
 from __future__ import annotations
 
 import json
-import os
-import secrets
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
 
@@ -19,28 +16,12 @@ import safetensors.torch
 import torch
 
 from demoformer.errors import UserError
+from demoformer.files import package_versions, write_bytes_atomic
 from demoformer.policies import DemoConditionedPolicy, PolicyConfig, build_policy
 
 MODEL_FILE = "model.safetensors"
 POLICY_FILE = "policy.json"
 FORMAT = "demoformer-policy-v1"
-VERSIONED_PACKAGES = ("torch", "numpy", "metaworld")
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to a temporary file next to ``path``, flush it to disk, then rename it."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def save_tensors_atomic(
@@ -77,17 +58,6 @@ def read_tensor_metadata(path: Path) -> dict[str, str]:
             return dict(f.metadata() or {})
     except Exception as exc:
         raise _open_error(path, exc) from exc
-
-
-def package_versions() -> dict[str, str | None]:
-    """Installed versions of the packages that decide whether a checkpoint reproduces."""
-    versions: dict[str, str | None] = {}
-    for name in VERSIONED_PACKAGES:
-        try:
-            versions[name] = importlib_metadata.version(name)
-        except importlib_metadata.PackageNotFoundError:
-            versions[name] = None
-    return versions
 
 
 def save_policy(run_dir: Path, policy: DemoConditionedPolicy, metadata: dict[str, Any]) -> None:

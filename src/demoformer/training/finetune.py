@@ -12,6 +12,7 @@ import torch
 
 from demoformer.dataset import DemoDataset, normalization_stats, write_task_file
 from demoformer.errors import UserError
+from demoformer.files import write_json
 from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, load_policy, save_policy
 from demoformer.tasks import resolve_tasks
@@ -21,7 +22,6 @@ from demoformer.training.run import (
     RunLogger,
     resolve_device,
     sized_policy_config,
-    write_json,
 )
 
 DEMOS_FILE = "demonstrations.hdf5"

@@ -13,6 +13,7 @@ from tqdm import tqdm
 
 from demoformer.dataset import DemoDataset, PairSampler, normalization_stats
 from demoformer.errors import UserError
+from demoformer.files import write_json
 from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
 from demoformer.tasks import get_setting, resolve_tasks
@@ -24,7 +25,6 @@ from demoformer.training.run import (
     RunLogger,
     resolve_device,
     sized_policy_config,
-    write_json,
 )
 from demoformer.training.state import (
     load_state,

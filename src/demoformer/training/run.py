@@ -10,25 +10,9 @@ from pathlib import Path
 import torch
 
 from demoformer.errors import UserError
-from demoformer.policies.checkpoint import write_bytes_atomic
 
 METRICS_FILE = "metrics.jsonl"
 CONFIG_FILE = "config.json"
-
-
-def write_json(path: Path, document: dict) -> None:
-    """Write ``document`` as indented JSON, atomically."""
-    write_bytes_atomic(Path(path), (json.dumps(document, indent=2, sort_keys=True) + "\n").encode())
-
-
-def read_json(path: Path) -> dict:
-    """A JSON file written by ``write_json``, or a one-line error."""
-    try:
-        return json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise UserError(f"{path}: file not found") from None
-    except (OSError, json.JSONDecodeError) as err:
-        raise UserError(f"{path}: not readable JSON ({err})") from None
 
 
 def sized_policy_config(preset_name: str, arch: str, d_model: int = 0, max_demo_tokens: int = -1):
