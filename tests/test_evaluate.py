@@ -283,3 +283,22 @@ def test_bad_inputs_are_user_errors(run_dir, tmp_path, demos) -> None:
         evaluate(tmp_path / "pre", TASK, 1)
     result = evaluate(run_dir, "push-v3", 1, max_steps=2, allow_task_mismatch=True, device="cpu")
     assert result["task"] == "push-v3" and result["per_episode"][0]["length"] == 2
+
+
+def test_metaworld_evaluation_of_a_finetuned_run_agrees_with_ours(small_data, tmp_path) -> None:
+    """Both protocols measure the same fine-tuned policy: success rates within 3 pooled
+    standard errors of each other (Meta-World's own 50 goals vs our evaluation seeds)."""
+    from metaworld.evaluation import evaluation
+
+    from demoformer.agent import metaworld_agent, mt1_envs
+    from demoformer.training.finetune import FinetuneConfig, finetune
+
+    run = finetune(FinetuneConfig(task=TASK, num_demos=6, data=str(small_data), init="random",
+                                  out=str(tmp_path / "ft"), d_model=32, max_demo_tokens=32,
+                                  steps=300, lr=3e-3, device="cpu"))  # fmt: skip
+    n = 12
+    theirs, *_ = evaluation(metaworld_agent(run, device="cpu"), mt1_envs(TASK, 3), n)
+    ours = evaluate(run, TASK, n, device="cpu", max_steps=500)["success_rate"]
+    pooled = (theirs + ours) / 2
+    error = np.sqrt(max(pooled * (1 - pooled), 0.05) * 2 / n)
+    assert abs(theirs - ours) <= 3 * error, (theirs, ours)

@@ -3,6 +3,7 @@ leakage) and fine-tuning on K demonstrations."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -236,6 +237,8 @@ def test_resume_after_kill_equals_uninterrupted(method, small_data, tmp_path, mo
     with pytest.raises(UserError, match="--resume"):
         train(config, progress_bar=False)
     config.resume = True
+    with pytest.raises(UserError, match="other options"):
+        train(dataclasses.replace(config, lr=config.lr * 2), progress_bar=False)
     resumed = train(config, progress_bar=False)
     a, b = load_tensors(whole / "model.safetensors"), load_tensors(resumed / "model.safetensors")
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -69,6 +70,11 @@ class TaskProgress:
 
 
 _WORKER_CACHE: dict[str, tuple] = {}
+
+
+def _ignore_sigint() -> None:
+    """Workers leave Ctrl-C to the main process, which saves what is complete and stops."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _collect_chunk(task: str, collection_seed: int, start: int, stop: int) -> dict:
@@ -183,7 +189,7 @@ def _run(todo: list[TaskProgress], seed: int, workers: int, out: Path, bar: tqdm
     """Keep ``workers`` processes busy with chunks of indices until every task is full."""
     inflight: dict[Future, TaskProgress] = {}
     last_flush = time.monotonic()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint) as pool:
         while True:
             for p in todo:
                 # schedule enough indices to fill the task if about 1 in 8 episodes fails

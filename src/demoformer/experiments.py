@@ -51,7 +51,7 @@ class Profile:
     """Evaluate the first N test tasks of each setting (0: all)."""
     train_tasks: int = 0
     """Pre-train on the first N train tasks of each setting (0: all)."""
-    demos_per_task: int = 20
+    demos_per_task: int = 30
     """Demonstrations collected per training and validation task."""
     episodes: int = 20
     """Evaluation episodes per cell."""
@@ -63,7 +63,7 @@ class Profile:
     """Policy width (0: the preset's)."""
     max_demo_tokens: int = 50
     """Demonstration steps the policy reads (evenly sub-sampled; 0: all)."""
-    pretrain_steps: int = 1500
+    pretrain_steps: int = 2000
     """Pre-training optimizer steps (Reptile: inner steps)."""
     batch_size: int = 16
     """Pairs per batch in pre-training and fine-tuning."""
@@ -75,8 +75,8 @@ class Profile:
     """Reptile inner Adam learning rate."""
     meta_lr: float = 1.0
     """Reptile meta learning rate beta (annealed linearly to --meta-lr-final)."""
-    meta_lr_final: float = 0.1
-    """Reptile final meta learning rate."""
+    meta_lr_final: float = 0.5
+    """Reptile final meta learning rate (0.5 beat 0.1 on the within-push validation tasks)."""
     eval_every: int = 500
     """Validation (early stopping) period in optimizer steps."""
     patience: int = 3

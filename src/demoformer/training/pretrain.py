@@ -4,6 +4,7 @@ validation tasks; resumable from the last checkpoint with the same result."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -13,7 +14,7 @@ from tqdm import tqdm
 
 from demoformer.dataset import DemoDataset, PairSampler, normalization_stats
 from demoformer.errors import UserError
-from demoformer.files import write_json
+from demoformer.files import read_json, write_json
 from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
 from demoformer.tasks import get_setting, resolve_tasks
@@ -203,12 +204,14 @@ def train(config: TrainConfig, progress_bar: bool = True) -> Path:
         if reptile:
             reptile.sync_theta()
     out.mkdir(parents=True, exist_ok=True)
-    resolved = asdict(config) | {
+    resolved = {k: v for k, v in asdict(config).items() if k != "resume"} | {
         "train_tasks": train_tasks,
         "validation_tasks": val_tasks,
         "policy": policy_config.to_dict(),
         "kind": "pretrain",
     }
+    if saved and read_json(out / CONFIG_FILE) != json.loads(json.dumps(resolved)):
+        raise UserError(f"{out}: was started with other options; resume it with the same ones")
     write_json(out / CONFIG_FILE, resolved)
     logger = RunLogger(out, offset, purge_step=step if saved else None)
     sampler = PairSampler(train_demos, rng)
