@@ -14,7 +14,7 @@ from demoformer.experts import run_expert_episode, scripted_expert
 from demoformer.tasks import demo_seed, make_env
 
 TASKS = ["push-v3", "pick-place-v3", "drawer-open-v3"]
-DEMOS = 24
+DEMOS = 60
 
 
 def raw_steps_per_s() -> float:

@@ -14,7 +14,8 @@ import time
 import pytest
 
 from demoformer.errors import UserError
-from demoformer.experiments import RESULT_COLUMNS, grid, reproduce, resolve_profile
+from demoformer.experiments import RESULT_COLUMNS, grid, reproduce
+from demoformer.profiles import resolve_profile
 
 
 def _data_copy(small_data, tmp_path):

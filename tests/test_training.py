@@ -340,3 +340,63 @@ def test_adapt_with_one_demonstration_pairs_it_with_itself(small_data):
     adapt_module.adapt(policy, demo, AdaptConfig(steps=30, lr=3e-3), np.random.default_rng(0))
     assert pairs_loss(policy, all_pairs(demo)) < before
     assert make_adam(policy, 1e-3).defaults["lr"] == 1e-3
+
+
+def test_cli_train_finetune_evaluate_chain(small_data, tmp_path, capsys):
+    """The three commands chained as a user types them (options named --run included)."""
+    pre, ft = tmp_path / "pre", tmp_path / "ft"
+    common = ["--data", str(small_data), "--device", "cpu", "--d-model", "32"]
+    assert (
+        main(
+            [
+                "train",
+                "--method",
+                "multitask",
+                "--setting",
+                "reach-to-pick-place",
+                "--tasks",
+                "reach-v3",
+                "--steps",
+                "4",
+                "--eval-every",
+                "4",
+                "--val-demos",
+                "2",
+                "--val-heldout",
+                "2",
+                "--val-steps",
+                "1",
+                "--out",
+                str(pre),
+                *common,
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "finetune",
+                "--run",
+                str(pre),
+                "--task",
+                "pick-place-v3",
+                "--num-demos",
+                "2",
+                "--steps",
+                "2",
+                "--out",
+                str(ft),
+                *common[:4],
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            ["evaluate", "--run", str(ft), "--episodes", "2", "--max-steps", "5", "--device", "cpu"]
+        )
+        == 0
+    )
+    assert "pick-place-v3" in capsys.readouterr().out
+    assert json.loads((ft / "eval.json").read_text())["episodes"] == 2

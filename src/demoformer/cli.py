@@ -65,7 +65,7 @@ def cmd_tasks(p: argparse.ArgumentParser) -> None:
             ]
             print(f"{task:<28} {CATEGORY_OF[task]:<11} {' '.join(roles)}")
 
-    p.set_defaults(run=run)
+    p.set_defaults(handler=run)
 
 
 @command
@@ -90,7 +90,7 @@ def cmd_collect(p: argparse.ArgumentParser) -> None:
         )
         print(f"added {sum(added.values())} demonstrations to {len(added)} tasks in {args.out}")
 
-    p.set_defaults(run=run)
+    p.set_defaults(handler=run)
 
 
 @command
@@ -113,7 +113,7 @@ def cmd_info(p: argparse.ArgumentParser) -> None:
                 f" {r['expert_success']:>10.1%} {r['schema_version']:>6}"
             )
 
-    p.set_defaults(run=run)
+    p.set_defaults(handler=run)
 
 
 def _config_command(p: argparse.ArgumentParser, config_cls, run_fn, what: str, required=()):
@@ -122,7 +122,7 @@ def _config_command(p: argparse.ArgumentParser, config_cls, run_fn, what: str, r
 
     add_dataclass_args(p, config_cls, required=required)
     p.set_defaults(
-        run=lambda args: print(f"{what} written to {run_fn(from_args(config_cls, args))}")
+        handler=lambda args: print(f"{what} written to {run_fn(from_args(config_cls, args))}")
     )
 
 
@@ -196,14 +196,14 @@ def cmd_evaluate(p: argparse.ArgumentParser) -> None:
         )
         print(format_table(result))
 
-    p.set_defaults(run=run)
+    p.set_defaults(handler=run)
 
 
 @command
 def cmd_reproduce(p: argparse.ArgumentParser) -> None:
     """Reproduce the paper's figures: the whole grid, resumable, local or on Ray."""
     from demoformer.config_args import field_docs
-    from demoformer.experiments import PROFILES, Profile
+    from demoformer.profiles import PROFILES, Profile
 
     docs = field_docs(Profile)
     p.epilog = "profile fields (--set FIELD=VALUE): " + "; ".join(
@@ -231,7 +231,7 @@ def cmd_reproduce(p: argparse.ArgumentParser) -> None:
         )
         print(f"results, figures and REPORT.md written to {out}")
 
-    p.set_defaults(run=run)
+    p.set_defaults(handler=run)
 
 
 @command
@@ -244,7 +244,7 @@ def cmd_report(p: argparse.ArgumentParser) -> None:
 
         print(f"report written to {write_report(args.results)}")
 
-    p.set_defaults(run=run)
+    p.set_defaults(handler=run)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -266,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     try:
         args = build_parser().parse_args(argv)
-        args.run(args)
+        args.handler(args)
     except UserError as err:
         print(f"demoformer: error: {err}", file=sys.stderr)
         return 2
