@@ -25,7 +25,7 @@ system:
 	@if ! ldconfig -p | grep -q libOSMesa; then \
 		if command -v apt-get >/dev/null; then \
 			SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-			$$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libosmesa6 ffmpeg >/dev/null; \
+			$$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libosmesa6 >/dev/null; \
 		else echo "install libosmesa6 (OSMesa) with your system's package manager"; fi; \
 	fi
 
