@@ -226,13 +226,12 @@ def reproduce(
     workers = profile.workers or os.cpu_count() or 1
     data = str(Path(data) if data else out / "data")
     plans = plan(profile)
-    tasks = sorted({t for p in plans for t in (*p.train, *p.validation, *p.test)})
-    collect(
-        tasks,
-        max(profile.demos_per_task, *map(int, profile.values("ks"))),
-        Path(data),
-        workers=workers,
-    )
+    pretraining = sorted({t for p in plans for t in (*p.train, *p.validation)})
+    test_only = sorted({t for p in plans for t in p.test} - set(pretraining))
+    max_k = max(map(int, profile.values("ks")))
+    for tasks, count in ((pretraining, max(profile.demos_per_task, max_k)), (test_only, max_k)):
+        if tasks:
+            collect(tasks, count, Path(data), workers=workers)
     rows: dict[str, dict] = {}
 
     def record(unit: Unit, result: Any) -> None:
