@@ -109,7 +109,6 @@ class DemoDataset:
         if not self.root.is_dir():
             raise UserError(f"{self.root}: no such dataset folder")
         self._cache: dict[str, list[Demo]] = {}
-        self.loaded_tasks: list[str] = []
 
     def available_tasks(self) -> list[str]:
         """Tasks that have a file in this folder."""
@@ -122,7 +121,6 @@ class DemoDataset:
             if not path.is_file():
                 raise UserError(f"{self.root}: no demonstrations of {task} (missing {path.name})")
             self._cache[task] = read_task_file(path)[0]
-            self.loaded_tasks.append(task)
         demos = self._cache[task]
         if k is not None:
             if k < 1:

@@ -165,21 +165,15 @@ def _check_rollout_args(demos, seeds, demo_select: str, max_steps: int) -> None:
         raise UserError(f"evaluation seeds {leaked[:5]} are demonstration seeds (leakage)")
 
 
-def default_device() -> str:
-    """``cuda`` when a GPU is visible, else ``cpu``."""
-    import torch
-
-    return "cuda" if torch.cuda.is_available() else "cpu"
-
-
 def load_run(run_dir: Path | str, device: str | None = None) -> tuple[Any, dict, list[Demo]]:
     """The fine-tuned policy of a run folder, its metadata and its K demonstrations."""
     from demoformer.policies.checkpoint import load_policy
+    from demoformer.training.run import resolve_device
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"{run_dir}: no such run folder")
-    policy, metadata = load_policy(run_dir, device or default_device())
+    policy, metadata = load_policy(run_dir, resolve_device(device or "auto"))
     if metadata.get("kind") != "finetune":
         raise UserError(f"{run_dir}: not a fine-tuned run (policy kind {metadata.get('kind')!r});"
                         " evaluate the output folder of `demoformer finetune`")  # fmt: skip
@@ -321,7 +315,9 @@ def evaluate(
             raise UserError(f"{name} must be at least {least}, got {value}")
     if video and out is None:
         raise UserError("videos need an output folder (--out)")
-    device = device or default_device()
+    from demoformer.training.run import resolve_device
+
+    device = str(resolve_device(device or "auto"))
     policy, run_dir, demos = _resolve(policy_or_run_dir, task, demos, allow_task_mismatch, device)
     seeds = [eval_seed(seed, i) for i in range(episodes)]
     _check_rollout_args(demos, seeds, demo_select, max_steps)

@@ -134,7 +134,7 @@ def run_cell(
             seed=seed,
             max_steps=profile.max_steps,
             out=run,
-            device=None if profile.device == "auto" else profile.device,
+            device=profile.device,
         )
     result = read_json(result_file)
     low, high = result["success_ci95"]

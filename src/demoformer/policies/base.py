@@ -10,6 +10,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from demoformer.dataset import pad
 from demoformer.errors import UserError
 from demoformer.policies.config import PolicyConfig
 
@@ -48,19 +49,9 @@ def pad_demonstrations(
                 f"demonstration {i}: needs as many observations as actions (at least one), "
                 f"got {len(o)} and {len(a)}"
             )
-    lengths = np.array([len(o) for o in obs])
-    batch, steps = len(demos), int(lengths.max())
-    demo_obs = np.zeros((batch, steps, obs_dim), dtype=np.float32)
-    demo_actions = np.zeros((batch, steps, action_dim), dtype=np.float32)
-    for i, (o, a) in enumerate(zip(obs, actions, strict=True)):
-        demo_obs[i, : len(o)] = o
-        demo_actions[i, : len(a)] = a
-    demo_mask = np.arange(steps)[None, :] < lengths[:, None]
-    return (
-        torch.from_numpy(demo_obs).to(device),
-        torch.from_numpy(demo_actions).to(device),
-        torch.from_numpy(demo_mask).to(device),
-    )
+    demo_obs, demo_mask = pad(obs)
+    demo_actions, _ = pad(actions)
+    return demo_obs.to(device), demo_actions.to(device), demo_mask.to(device)
 
 
 def subsample_demo(
