@@ -1,5 +1,7 @@
-# Two entry points: `make run` (the quick reproduction of the paper) and `make test`.
-# Both create .venv and install everything the project needs, system packages included.
+# Entry points: `make run` (the quick reproduction of the paper), `make test` (every test),
+# `make test-fast` (the tests that step no simulator) and `make lint` (ruff, and the import
+# layers of the stages). Each creates .venv and installs everything the project needs, system
+# packages and the dev tools included.
 PYTHON ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
@@ -10,13 +12,16 @@ OUT ?= results/$(PROFILE)
 export MUJOCO_GL ?= osmesa
 export PYOPENGL_PLATFORM ?= osmesa
 
-.PHONY: run test install system lint bench clean
+.PHONY: run test test-fast install system lint bench clean
 
 run: $(STAMP)
 	$(BIN)/demoformer reproduce --profile $(PROFILE) --out $(OUT)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not sim" tests
 
 install: $(STAMP)
 
@@ -36,9 +41,12 @@ $(STAMP): pyproject.toml | system
 	$(BIN)/pip install -q -e ".[ray,dev]"
 	touch $(STAMP)
 
+# ruff (style, imports sorted, formatting) and lint-imports (pyproject.toml's contracts: the
+# stages import only downwards, no import cycle inside a package).
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/ruff format --check src tests benchmarks examples
+	$(BIN)/lint-imports
 
 bench: $(STAMP)
 	for b in benchmarks/*.py; do $(BIN)/python $$b; done

@@ -8,10 +8,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from demoformer.collect import collect
-from demoformer.dataset import read_task_file, task_file
-from demoformer.experts import run_expert_episode, scripted_expert
-from demoformer.tasks import demo_seed, make_env
+from demoformer.data.collect import collect
+from demoformer.data.store import read_task_file, task_file
+from demoformer.envs.factory import make_env
+from demoformer.envs.seeds import demo_seed
+from demoformer.experts.scripted import run_expert_episode, scripted_expert
 
 TASKS = ["push-v3", "pick-place-v3", "drawer-open-v3"]
 DEMOS = 60
@@ -31,7 +32,7 @@ def collect_steps_per_s(workers: int) -> float:
     """End-to-end `collect` into a fresh folder: stored steps over wall time."""
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        collect(TASKS, DEMOS, Path(tmp), workers=workers, progress_bar=False)
+        collect(TASKS, Path(tmp), num_demos=DEMOS, workers=workers, progress_bar=False)
         elapsed = time.perf_counter() - start
         steps = sum(d.length for t in TASKS for d in read_task_file(task_file(tmp, t))[0])
     return steps / elapsed

@@ -32,11 +32,12 @@ import numpy as np
 
 def make_run(task: str, run_dir: Path) -> None:
     """Save a default transformer and one expert demonstration of ``task`` as a fine-tuned run."""
-    from demoformer.dataset import Demo, write_task_file
-    from demoformer.experts import run_expert_episode, scripted_expert
+    from demoformer.data.store import Demo, write_task_file
+    from demoformer.envs.factory import make_env
+    from demoformer.envs.seeds import demo_seed
+    from demoformer.experts.scripted import run_expert_episode, scripted_expert
     from demoformer.policies import PolicyConfig, build_policy
     from demoformer.policies.checkpoint import save_policy
-    from demoformer.tasks import demo_seed, make_env
 
     seed = demo_seed(0, 0)
     episode = run_expert_episode(make_env(task), scripted_expert(task), seed)
@@ -57,7 +58,7 @@ def cpu_seconds() -> float:
 
 def simulator_alone(task: str, seeds: list[int], lengths: list[int]) -> float:
     """Seconds to step one environment through every variation with a constant action."""
-    from demoformer.tasks import make_env, reset_to_seed
+    from demoformer.envs.factory import make_env, reset_to_seed
 
     start = time.perf_counter()
     env = make_env(task)
@@ -78,7 +79,7 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=None, help="default: evaluate's")
     args = parser.parse_args()
 
-    from demoformer.evaluate import evaluate
+    from demoformer.evaluation.evaluate import evaluate
 
     load_before = os.getloadavg()[0]
 

@@ -11,9 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from demoformer.experts import load_ppo_expert, scripted_expert
-from demoformer.ppo import PPOConfig, train_experts
-from demoformer.tasks import make_env, reset_to_seed
+from demoformer.config import PPOConfig
+from demoformer.envs.factory import make_env, reset_to_seed
+from demoformer.experts.ppo.expert_file import load_ppo_expert
+from demoformer.experts.ppo.train import train_experts
+from demoformer.experts.scripted import scripted_expert
 
 TASK = "push-v3"
 STEPS = 16_000

@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from demoformer.collect import collect
-from demoformer.dataset import DemoDataset, PairSampler
-from demoformer.policies import build_policy
+from demoformer.data.collect import collect
+from demoformer.data.pairs import PairSampler
+from demoformer.data.store import DemoDataset
+from demoformer.policies import build_policy, preset
 from demoformer.training.adapt import make_adam, optimizer_step
 from demoformer.training.reptile import Reptile
-from demoformer.training.run import sized_policy_config
 
 TASKS = ["reach-v3", "push-v3", "button-press-v3", "drawer-close-v3"]
 INNER_STEPS, BATCH, REPEATS = 5, 16, 5
@@ -39,10 +39,10 @@ class FixedBatches:
 def main() -> None:
     torch.manual_seed(0)
     with tempfile.TemporaryDirectory() as tmp:
-        collect(TASKS, 8, Path(tmp), workers=2, progress_bar=False)
+        collect(TASKS, Path(tmp), num_demos=8, workers=2, progress_bar=False)
         sampler = PairSampler(DemoDataset(tmp).by_task(TASKS), np.random.default_rng(0))
         batches = {t: [sampler.batch(BATCH, t) for _ in range(INNER_STEPS)] for t in TASKS}
-    policy = build_policy(sized_policy_config("cpu", "transformer", d_model=64))
+    policy = build_policy(preset("cpu", "transformer", d_model=64, d_ff=128, lstm_hidden=64))
     optimizer = make_adam(policy, 1e-3)
     reptile = Reptile(policy, optimizer, INNER_STEPS, BATCH)
     plain_times, reptile_times = [], []

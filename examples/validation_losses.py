@@ -10,29 +10,33 @@ import sys
 
 import torch
 
-from demoformer.dataset import DemoDataset, normalization_stats
-from demoformer.files import read_json
+from demoformer.config import PolicyConfig, PretrainConfig
+from demoformer.config.args import from_dict
+from demoformer.data.store import DemoDataset, normalization_stats
+from demoformer.io.atomic import read_json
 from demoformer.policies import build_policy
 from demoformer.training.early_stopping import ValidationData, validation_loss
-from demoformer.training.pretrain import TrainConfig
 
 
 def main(out: str) -> None:
     run = f"{out}/pretrain/within-push/reptile-transformer/seed0"
     resolved = read_json(f"{run}/config.json")
-    config = TrainConfig(
-        **{k: v for k, v in resolved.items() if k in TrainConfig.__dataclass_fields__}
-    )
+    config = from_dict(PretrainConfig, resolved["pretrain"])  # the run's resolved section
+    policy_config = PolicyConfig.from_dict(resolved["policy"])
     dataset = DemoDataset(config.data)
-    train = [d for t in resolved["train_tasks"] for d in dataset.demos(t)[: config.demos_per_task]]
-    need = config.val_demos + config.val_heldout
+    limit = config.demos_per_task or None
+    train = [d for t in resolved["train_tasks"] for d in dataset.demos(t)[:limit]]
+    val = config.validation
+    need = val.demos + val.heldout
     demos = {t: dataset.demos(t)[:need] for t in resolved["validation_tasks"]}
-    validation = ValidationData.split(demos, config.val_demos)
+    validation = ValidationData.split(demos, val.demos)
     torch.manual_seed(config.seed)
-    policy = build_policy(config.policy_config())
+    policy = build_policy(policy_config)
     policy.set_normalization(*normalization_stats(train))
-    scratch = build_policy(config.policy_config())
-    per_task = validation_loss(policy.state_dict(), scratch, validation, config.adapt_config(), 0)
+    scratch = build_policy(policy_config)
+    options = dict(steps=val.steps, lr=val.lr, batch_size=config.batch_size)
+    options["grad_clip"] = config.grad_clip  # the validation protocol of pre-training
+    per_task = validation_loss(policy.state_dict(), scratch, validation, 0, **options)
     print(json.dumps({"init": "random", "val_loss": sum(per_task.values()), "per_task": per_task}))
     for method in ("multitask-transformer", "reptile-transformer", "reptile-lstm"):
         path = f"{out}/pretrain/within-push/{method}/seed0/metrics.jsonl"

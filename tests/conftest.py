@@ -1,9 +1,12 @@
-"""Shared fixtures: small real datasets collected once per test session."""
+"""Shared fixtures: small real datasets collected once per test session; and the ``sim``
+marker's guard: a test that steps MuJoCo (or uses a simulated dataset) must carry
+``@pytest.mark.sim``, so that ``pytest -m "not sim"`` stays a fast subset."""
 
 from __future__ import annotations
 
 import os
 
+import mujoco
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -16,14 +19,34 @@ SMALL_TASKS = [
     "door-unlock-v3",
     "pick-place-v3",
 ]
+SIMULATED_FIXTURES = {"small_data"}
+
+
+def pytest_collection_modifyitems(items) -> None:
+    """Refuse a test that uses a simulated dataset without the ``sim`` marker."""
+    for item in items:
+        uses = SIMULATED_FIXTURES & set(getattr(item, "fixturenames", ()))
+        if uses and item.get_closest_marker("sim") is None:
+            raise pytest.UsageError(f"{item.nodeid} uses {', '.join(uses)}: mark it sim")
+
+
+@pytest.fixture(autouse=True)
+def _no_simulation_unless_marked(request, monkeypatch):
+    """In a test without the ``sim`` marker, stepping MuJoCo is an error."""
+    if request.node.get_closest_marker("sim") is None:
+
+        def refuse(*args, **kwargs):
+            raise RuntimeError(f"{request.node.nodeid} steps MuJoCo: mark it @pytest.mark.sim")
+
+        monkeypatch.setattr(mujoco, "mj_step", refuse)
 
 
 @pytest.fixture(scope="session")
 def small_data(tmp_path_factory):
     """Six scripted demonstrations each of a few quick tasks (real Meta-World episodes): two
     reach-to-pick-place train tasks, its two validation tasks, one of its test tasks, and push."""
-    from demoformer.collect import collect
+    from demoformer.data.collect import collect
 
     out = tmp_path_factory.mktemp("data")
-    collect(SMALL_TASKS, 6, out, workers=2, progress_bar=False)
+    collect(SMALL_TASKS, out, num_demos=6, workers=2, progress_bar=False)
     return out

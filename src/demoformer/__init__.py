@@ -10,11 +10,11 @@ __all__ = ["metaworld_agent", "evaluate", "__version__"]
 def __getattr__(name: str):
     """Import the heavy entry points (torch, MuJoCo) only when they are used."""
     if name == "metaworld_agent":
-        from demoformer.agent import metaworld_agent
+        from demoformer.evaluation.agent import metaworld_agent
 
         return metaworld_agent
     if name == "evaluate":
-        from demoformer.evaluate import evaluate
+        from demoformer.evaluation.evaluate import evaluate
 
         return evaluate
     raise AttributeError(f"module 'demoformer' has no attribute {name!r}")

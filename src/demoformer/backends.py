@@ -12,9 +12,8 @@ from typing import Any
 
 from tqdm import tqdm
 
+from demoformer.config import BACKENDS
 from demoformer.errors import UserError
-
-BACKENDS = ("local", "ray")
 
 
 @dataclass

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from demoformer.config import PolicyConfig
 from demoformer.errors import UserError
 from demoformer.policies.base import DemoConditionedPolicy
-from demoformer.policies.config import PRESETS, PolicyConfig, preset
+from demoformer.policies.presets import PRESETS, preset
 from demoformer.policies.recurrent import RecurrentPolicy
 from demoformer.policies.transformer import TransformerPolicy
 

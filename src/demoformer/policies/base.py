@@ -10,9 +10,9 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from demoformer.dataset import pad
+from demoformer.config import PolicyConfig
+from demoformer.data.pairs import pad
 from demoformer.errors import UserError
-from demoformer.policies.config import PolicyConfig
 
 STD_FLOOR = 1e-2
 """Smallest observation standard deviation used for normalisation (some dimensions are constant)."""

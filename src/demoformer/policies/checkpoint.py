@@ -11,53 +11,18 @@ import json
 from pathlib import Path
 from typing import Any
 
-import safetensors
-import safetensors.torch
 import torch
 
+from demoformer.config import PolicyConfig
 from demoformer.errors import UserError
-from demoformer.files import package_versions, write_bytes_atomic
-from demoformer.policies import DemoConditionedPolicy, PolicyConfig, build_policy
+from demoformer.io.atomic import write_json
+from demoformer.io.platform import package_versions
+from demoformer.io.tensors import load_tensors, read_tensor_metadata, save_tensors_atomic
+from demoformer.policies import DemoConditionedPolicy, build_policy
 
 MODEL_FILE = "model.safetensors"
 POLICY_FILE = "policy.json"
 FORMAT = "demoformer-policy-v1"
-
-
-def save_tensors_atomic(
-    path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None
-) -> None:
-    """Atomically save named tensors (copied to contiguous CPU tensors) as a safetensors file."""
-    cpu = {name: t.detach().to("cpu").contiguous() for name, t in tensors.items()}
-    write_bytes_atomic(Path(path), safetensors.torch.save(cpu, metadata=metadata))
-
-
-def _open_error(path: Path, exc: Exception) -> UserError:
-    detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    return UserError(f"{path}: not a readable safetensors file ({detail})")
-
-
-def load_tensors(path: Path) -> dict[str, torch.Tensor]:
-    """The named CPU tensors of a safetensors file; ``UserError`` if missing or not safetensors."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: file not found")
-    try:
-        return safetensors.torch.load_file(path, device="cpu")
-    except Exception as exc:
-        raise _open_error(path, exc) from exc
-
-
-def read_tensor_metadata(path: Path) -> dict[str, str]:
-    """The string metadata of a safetensors file (empty if none); ``UserError`` if unreadable."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: file not found")
-    try:
-        with safetensors.safe_open(path, framework="pt") as f:
-            return dict(f.metadata() or {})
-    except Exception as exc:
-        raise _open_error(path, exc) from exc
 
 
 def save_policy(run_dir: Path, policy: DemoConditionedPolicy, metadata: dict[str, Any]) -> None:
@@ -80,8 +45,7 @@ def save_policy(run_dir: Path, policy: DemoConditionedPolicy, metadata: dict[str
         "versions": package_versions(),
         "metadata": metadata,
     }
-    text = json.dumps(document, indent=2, sort_keys=True) + "\n"
-    write_bytes_atomic(run_dir / POLICY_FILE, text.encode())
+    write_json(run_dir / POLICY_FILE, document)
 
 
 def _read_policy_json(path: Path) -> dict[str, Any]:

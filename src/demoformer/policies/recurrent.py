@@ -8,8 +8,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from demoformer.config import PolicyConfig
 from demoformer.policies.base import DemoConditionedPolicy, xavier_uniform_
-from demoformer.policies.config import PolicyConfig
 
 
 class RecurrentPolicy(DemoConditionedPolicy):

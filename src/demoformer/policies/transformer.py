@@ -10,9 +10,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from demoformer.config import PolicyConfig
 from demoformer.errors import UserError
 from demoformer.policies.base import DemoConditionedPolicy, xavier_uniform_
-from demoformer.policies.config import PolicyConfig
 
 
 def sinusoidal_positions(n: int, d_model: int, device: torch.device | None = None) -> Tensor:

@@ -1,2 +1,4 @@
-"""Behaviour cloning on pairs of demonstrations: the L_bc loss, multi-task and Reptile
-pre-training with early stopping on validation tasks, and fine-tuning on K demonstrations."""
+"""Behaviour cloning on pairs of demonstrations: the L_bc loss (``loss``), adaptation to one
+task (``adapt``), Reptile (``reptile``), early stopping on validation tasks
+(``early_stopping``), pre-training (``pretrain``) and fine-tuning on K demonstrations
+(``finetune``)."""

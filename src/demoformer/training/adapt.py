@@ -4,27 +4,13 @@ serves test-time fine-tuning and the validation fine-tuning of early stopping.""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from demoformer.dataset import Demo, PairBatch, all_pairs, collate_pairs
+from demoformer.data.pairs import PairBatch, all_pairs, collate_pairs
+from demoformer.data.store import Demo
 from demoformer.training.loss import batch_loss
-
-
-@dataclass
-class AdaptConfig:
-    """How a policy is fine-tuned on the demonstrations of one task."""
-
-    steps: int = 200
-    """Adam steps (0: no fine-tuning, the "without fine-tuning" baseline)."""
-    lr: float = 3e-4
-    """Adam learning rate."""
-    batch_size: int = 16
-    """Pairs per step (all pairs when there are fewer)."""
-    grad_clip: float = 1.0
-    """Maximum global gradient norm."""
 
 
 def make_adam(policy: torch.nn.Module, lr: float) -> torch.optim.Adam:
@@ -48,24 +34,29 @@ def optimizer_step(
 def adapt(
     policy: torch.nn.Module,
     demos: Sequence[Demo],
-    config: AdaptConfig,
     rng: np.random.Generator,
+    *,
+    steps: int,
+    lr: float,
+    batch_size: int,
+    grad_clip: float,
 ) -> list[float]:
-    """Fine-tune ``policy`` in place on all pairs of ``demos`` (a lone demo pairs with itself)."""
-    if config.steps == 0:
+    """Fine-tune ``policy`` in place with ``steps`` Adam steps on batches of all pairs of
+    ``demos`` (a lone demo pairs with itself); returns the losses."""
+    if steps == 0:
         return []
     device = next(policy.parameters()).device
     pairs = collate_pairs(all_pairs(list(demos))).to(device)
     policy.train()
-    optimizer = make_adam(policy, config.lr)
+    optimizer = make_adam(policy, lr)
     losses = []
     order = np.empty(0, dtype=np.int64)
-    for _ in range(config.steps):
-        if len(order) < min(config.batch_size, len(pairs)):
+    for _ in range(steps):
+        if len(order) < min(batch_size, len(pairs)):
             order = np.concatenate([order, rng.permutation(len(pairs))])
-        take, order = order[: config.batch_size], order[config.batch_size :]
+        take, order = order[:batch_size], order[batch_size:]
         batch = pairs.rows(torch.from_numpy(take).to(device))
-        losses.append(optimizer_step(policy, optimizer, batch, config.grad_clip))
+        losses.append(optimizer_step(policy, optimizer, batch, grad_clip))
     policy.eval()
     return losses
 

@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from demoformer.dataset import Demo
-from demoformer.training.adapt import AdaptConfig, adapt, heldout_pairs, pairs_loss
+from demoformer.data.store import Demo
+from demoformer.training.adapt import adapt, heldout_pairs, pairs_loss
 
 
 @dataclass
@@ -34,14 +34,15 @@ def validation_loss(
     weights: dict[str, torch.Tensor],
     scratch: torch.nn.Module,
     data: ValidationData,
-    adapt_config: AdaptConfig,
     seed: int,
+    **adapt_options,
 ) -> dict[str, float]:
-    """Held-out L_bc per validation task after adapting a copy of ``weights`` to it."""
+    """Held-out L_bc per validation task after adapting a copy of ``weights`` to it (``adapt``
+    with ``adapt_options``: steps, lr, batch_size, grad_clip)."""
     losses = {}
     for i, task in enumerate(sorted(data.adapt)):
         scratch.load_state_dict(weights)
-        adapt(scratch, data.adapt[task], adapt_config, np.random.default_rng([seed, i]))
+        adapt(scratch, data.adapt[task], np.random.default_rng([seed, i]), **adapt_options)
         losses[task] = pairs_loss(scratch, heldout_pairs(data.adapt[task], data.heldout[task]))
     return losses
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from demoformer.dataset import PairBatch
+from demoformer.data.pairs import PairBatch
 
 
 def bc_loss(predicted: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import torch
 
-from demoformer.dataset import PairSampler
+from demoformer.data.pairs import PairSampler
 from demoformer.training.adapt import optimizer_step
 
 

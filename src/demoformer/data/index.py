@@ -1,0 +1,65 @@
+"""The dataset folder's index (``dataset.json``) and the per-task summary of ``demoformer
+info``, both read from the task files' attributes (no array is read)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from demoformer.data.store import SCHEMA_VERSION, TASK_SUFFIX, read_task_lengths
+from demoformer.errors import UserError
+from demoformer.io.atomic import write_json
+
+INDEX_NAME = "dataset.json"
+
+
+def write_index(out: Path) -> None:
+    """Rewrite ``dataset.json``, the small index of the task files in ``out``, atomically."""
+    tasks = {}
+    for path in sorted(out.glob(f"*{TASK_SUFFIX}")):
+        lengths, attrs = read_task_lengths(path)
+        tasks[attrs["task"]] = dict(
+            file=path.name,
+            num_demos=len(lengths),
+            attempts=attrs.get("attempts"),
+            collection_seed=attrs.get("collection_seed"),
+        )
+    write_json(out / INDEX_NAME, {"schema_version": SCHEMA_VERSION, "tasks": tasks})
+
+
+def dataset_info(data_dir: Path) -> list[dict]:
+    """Per task: demonstrations, mean and max length, expert success rate, schema version."""
+    data_dir = Path(data_dir)
+    if not data_dir.is_dir():
+        raise UserError(f"{data_dir}: no such dataset folder")
+    rows = []
+    for path in sorted(data_dir.glob(f"*{TASK_SUFFIX}")):
+        lengths, attrs = read_task_lengths(path)
+        count = len(lengths)
+        attempts = int(attrs.get("attempts", count)) or 1
+        rows.append(
+            dict(
+                task=attrs["task"],
+                category=attrs.get("category"),
+                demos=count,
+                mean_length=sum(lengths) / max(count, 1),
+                max_length=max(lengths, default=0),
+                expert=attrs.get("expert_kind", "scripted"),
+                expert_success=count / attempts,
+                schema_version=attrs["schema_version"],
+            )
+        )
+    if not rows:
+        raise UserError(f"{data_dir}: no task files (*.hdf5) in this folder")
+    return rows
+
+
+def format_info(rows: list[dict]) -> str:
+    """The table of ``demoformer info``: one line per task."""
+    header = f"{'task':<28} {'demos':>6} {'mean len':>9} {'max len':>8} {'expert':>8}"
+    lines = [f"{header} {'expert ok':>10} schema"]
+    for r in rows:
+        lines.append(
+            f"{r['task']:<28} {r['demos']:>6} {r['mean_length']:>9.1f} {r['max_length']:>8}"
+            f" {r['expert']:>8} {r['expert_success']:>10.1%} {r['schema_version']:>6}"
+        )
+    return "\n".join(lines)

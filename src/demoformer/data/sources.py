@@ -1,0 +1,67 @@
+"""Which expert demonstrates a collection, and what its dataset files record of it: Meta-World's
+scripted policies, or learned PPO experts checked for task, observation size and success."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from demoformer.config import CollectConfig
+from demoformer.errors import UserError
+from demoformer.experts.ppo.expert_file import expert_identity, load_ppo_expert, read_experts_index
+
+
+@dataclass
+class ExpertSource:
+    """Which expert demonstrates: its kind, the experts folder (PPO) and what files record."""
+
+    kind: str = "scripted"
+    experts_dir: str | None = None
+    identity: dict = field(default_factory=dict)
+
+    def attrs(self, task: str) -> dict:
+        """The dataset file attributes naming this expert for ``task``."""
+        if self.kind == "scripted":
+            return dict(expert="metaworld.policies (scripted)", expert_kind="scripted")
+        return dict(expert_kind="ppo", **self.identity[task])
+
+
+def ppo_source(
+    tasks: list[str], experts_dir: Path, min_success: float
+) -> tuple[ExpertSource, dict[str, float]]:
+    """The learned experts of ``tasks`` (each checked: right task, right observation size)
+    and, by task, the success rates of those to skip because they succeed too rarely."""
+    summaries = read_experts_index(experts_dir)
+    identity, skipped = {}, {}
+    for task in tasks:
+        load_ppo_expert(experts_dir, task)
+        summary = summaries[task]
+        if summary["success_rate"] < min_success:
+            skipped[task] = summary["success_rate"]
+            continue
+        path = Path(experts_dir) / summary["file"]
+        identity[task] = dict(
+            expert=f"ppo ({Path(experts_dir).resolve() / summary['file']})",
+            expert_id=expert_identity(path),
+            expert_success=summary["success_rate"],
+            expert_timesteps=summary["timesteps"],
+        )
+    return ExpertSource("ppo", str(experts_dir), identity), skipped
+
+
+def expert_source(tasks: list[str], config: CollectConfig) -> tuple[ExpertSource, list[str]]:
+    """The expert of a collection and the tasks it collects (a PPO expert that succeeds too
+    rarely is reported on stderr and its task left out)."""
+    if config.expert == "scripted":
+        return ExpertSource(), tasks
+    if not config.experts:
+        raise UserError("--expert ppo needs --experts EXPERTS (from demoformer expert train)")
+    source, skipped = ppo_source(tasks, Path(config.experts), config.min_expert_success)
+    for task, rate in skipped.items():
+        print(
+            f"demoformer: skipping {task}: its PPO expert succeeds on {rate:.0%} of its"
+            f" report variations (< --min-expert-success {config.min_expert_success:.0%})",
+            file=sys.stderr,
+        )
+    return source, [t for t in tasks if t not in skipped]

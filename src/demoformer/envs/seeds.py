@@ -1,0 +1,45 @@
+"""The seed scheme: every task variation is made from an integer seed, and the ranges of the
+stages never overlap (no leakage between demonstrations and evaluation).
+
+* demonstrations: ``DEMO_SEED_BASE + collection_seed * SEED_STRIDE + index``
+  (``index`` < ``SEED_STRIDE``), all below ``EVAL_SEED_BASE``;
+* evaluation episodes: ``EVAL_SEED_BASE + evaluation_seed * SEED_STRIDE + episode``;
+* PPO experts (``demoformer expert train``): training variations from
+  ``EXPERT_TRAIN_SEED_BASE + seed * SEED_STRIDE``, and two fixed sets, for picking the best
+  checkpoint (``EXPERT_SELECT_SEED_BASE + i``) and for its reported success
+  (``EXPERT_REPORT_SEED_BASE + i``), never seen by the imitation learner.
+"""
+
+from __future__ import annotations
+
+SEED_STRIDE = 1_000_000
+DEMO_SEED_BASE = 0
+EVAL_SEED_BASE = 1_000_000_000
+EXPERT_TRAIN_SEED_BASE = 2_000_000_000
+EXPERT_SELECT_SEED_BASE = 3_000_000_000
+EXPERT_REPORT_SEED_BASE = 3_500_000_000
+
+
+def demo_seed(collection_seed: int, index: int) -> int:
+    """The variation seed of demonstration ``index`` of a collection with ``collection_seed``."""
+    return DEMO_SEED_BASE + collection_seed * SEED_STRIDE + index
+
+
+def eval_seed(evaluation_seed: int, episode: int) -> int:
+    """The variation seed of evaluation ``episode`` with ``evaluation_seed``; never a demo seed."""
+    return EVAL_SEED_BASE + evaluation_seed * SEED_STRIDE + episode
+
+
+def expert_train_seed(seed: int) -> int:
+    """The first training variation of a PPO expert trained with ``seed``."""
+    return EXPERT_TRAIN_SEED_BASE + seed * SEED_STRIDE
+
+
+def expert_selection_seeds(episodes: int) -> list[int]:
+    """The fixed variations that pick a PPO expert's best checkpoint (the same for every seed)."""
+    return [EXPERT_SELECT_SEED_BASE + i for i in range(episodes)]
+
+
+def expert_report_seeds(episodes: int) -> list[int]:
+    """The fixed variations of a PPO expert's reported success (disjoint from selection's)."""
+    return [EXPERT_REPORT_SEED_BASE + i for i in range(episodes)]

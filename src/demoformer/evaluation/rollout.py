@@ -1,0 +1,113 @@
+"""The rollout loop at the bottom of evaluation: N episodes as one batch, one simulator per
+episode and one batched ``policy.act`` per step; finished episodes leave the batch. Episode ``i``
+runs on the variation of its seed, conditioned on one of the K demonstrations (or on all)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from demoformer.config import DEMO_SELECTS
+from demoformer.data.store import Demo
+from demoformer.envs.catalog import ACTION_DIM, MAX_EPISODE_STEPS
+from demoformer.envs.factory import make_envs, reset_to_seed
+from demoformer.errors import UserError
+
+
+def choose_demo(seed: int, num_demos: int, rng_seed: int = 0) -> int:
+    """Index of the demonstration that conditions the episode of variation ``seed``."""
+    return int(np.random.default_rng([rng_seed % 2**63, seed % 2**63]).integers(num_demos))
+
+
+def rollout(
+    policy,
+    task: str,
+    demos: Sequence[Demo],
+    seeds: Sequence[int],
+    demo_select: str,
+    max_steps: int,
+    stop_at_success: bool,
+    rng_seed: int,
+    envs: Sequence | None = None,
+    on_step: Callable[[int, Any], None] | None = None,
+    on_done: Callable[[int], None] | None = None,
+    stats: dict[str, float] | None = None,
+) -> list[dict]:
+    """Run one episode per seed as one batch; per-episode return, length, success and seeds.
+
+    ``envs`` (one per seed) replaces the default fresh environments; ``on_step(i, env)`` is called
+    after the reset and after every step of episode ``i``; ``on_done(n)`` when ``n`` episodes end;
+    ``stats`` accumulates ``policy_s``, ``env_s``, ``policy_calls`` and ``env_steps``.
+    """
+    check_rollout_args(demos, seeds, demo_select, max_steps)
+    k = len(demos)
+    chosen = [choose_demo(s, k, rng_seed) for s in seeds]
+    rows = k if demo_select == "all" else 1
+    row_demos = [demos[j] for c in chosen for j in (range(k) if rows > 1 else [c])]
+    envs = list(envs) if envs is not None else make_envs(task, len(seeds))
+    obs = np.stack([reset_to_seed(env, s) for env, s in zip(envs, seeds, strict=True)])
+    for i, env in enumerate(envs if on_step else ()):
+        on_step(i, env)
+    n = len(seeds)
+    returns, lengths, success = np.zeros(n), np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+    timing = dict.fromkeys(("policy_s", "env_s", "policy_calls", "env_steps"), 0.0)
+    policy.reset(row_demos, len(row_demos))
+    live = list(range(n))
+    while live:
+        start = time.perf_counter()
+        x = np.repeat(obs[live], rows, axis=0) if rows > 1 else obs[live]
+        actions = np.asarray(policy.act(x), dtype=np.float32)
+        actions = np.clip(actions.reshape(len(live), rows, ACTION_DIM).mean(axis=1), -1.0, 1.0)
+        stepped = time.perf_counter()
+        keep = []
+        for j, i in enumerate(live):
+            o, reward, terminated, truncated, info = envs[i].step(actions[j])
+            obs[i] = o
+            returns[i] += float(reward)
+            lengths[i] += 1
+            success[i] |= bool(info["success"])
+            if on_step:
+                on_step(i, envs[i])
+            ended = terminated or truncated or lengths[i] >= max_steps
+            if not (ended or (stop_at_success and success[i])):
+                keep.append(j)
+        timing["policy_s"] += stepped - start
+        timing["env_s"] += time.perf_counter() - stepped
+        timing["policy_calls"] += 1
+        timing["env_steps"] += len(live)
+        if len(keep) < len(live):
+            if on_done:
+                on_done(len(live) - len(keep))
+            live = [live[j] for j in keep]
+            if live:
+                policy.select([j * rows + r for j in keep for r in range(rows)])
+    if stats is not None:
+        add_stats(stats, timing)
+    return [
+        {"seed": int(s), "demo_seed": int(demos[c].seed) if rows == 1 else None,
+         "success": bool(success[i]), "return": float(returns[i]), "length": int(lengths[i])}
+        for i, (s, c) in enumerate(zip(seeds, chosen, strict=True))
+    ]  # fmt: skip
+
+
+def check_rollout_args(demos, seeds, demo_select: str, max_steps: int) -> None:
+    """One-line errors for an empty batch, an unknown demo selection, a step limit beyond
+    Meta-World's, or evaluation seeds that are demonstration seeds (leakage)."""
+    if not demos or not seeds:
+        raise UserError("an evaluation needs at least one demonstration and one episode")
+    if demo_select not in DEMO_SELECTS:
+        raise UserError(f"unknown demo selection {demo_select!r} (choose from {DEMO_SELECTS})")
+    if not 1 <= max_steps <= MAX_EPISODE_STEPS:
+        raise UserError(f"max_steps must be in [1, {MAX_EPISODE_STEPS}], got {max_steps}")
+    leaked = sorted({int(s) for s in seeds} & {int(d.seed) for d in demos})
+    if leaked:
+        raise UserError(f"evaluation seeds {leaked[:5]} are demonstration seeds (leakage)")
+
+
+def add_stats(total: dict[str, float], part: dict[str, float]) -> None:
+    """Add the timing stats ``part`` into ``total``."""
+    for key, value in part.items():
+        total[key] = total.get(key, 0.0) + value

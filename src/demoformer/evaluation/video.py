@@ -1,0 +1,85 @@
+"""MP4 videos of evaluation episodes, each beside the demonstration that conditioned it
+(rendering set up by ``demoformer.envs.rendering``)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import imageio.v2 as imageio
+import numpy as np
+
+from demoformer.data.store import Demo
+from demoformer.envs.factory import make_envs, reset_to_seed
+from demoformer.envs.rendering import DEFAULT_CAMERA, render_frame, setup_rendering
+from demoformer.evaluation.rollout import choose_demo, rollout
+from demoformer.io.atomic import atomic_path
+
+VIDEO_PATTERN = "episode_{:03d}.mp4"
+DEFAULT_FPS = 40
+"""Frames per second of the videos: half real time (a Meta-World step lasts 12.5 ms)."""
+
+
+def replay_frames(env, demo: Demo) -> list[np.ndarray]:
+    """Frames of ``demo`` replayed in ``env`` from its seed (Meta-World is deterministic)."""
+    reset_to_seed(env, demo.seed)
+    frames = [render_frame(env)]
+    for action in demo.actions:
+        env.step(np.asarray(action, dtype=np.float32))
+        frames.append(render_frame(env))
+    return frames
+
+
+def side_by_side(left: Sequence[np.ndarray], right: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Frames of two clips next to each other; the shorter clip holds its last frame."""
+    n = max(len(left), len(right))
+    return [
+        np.concatenate([left[min(t, len(left) - 1)], right[min(t, len(right) - 1)]], axis=1)
+        for t in range(n)
+    ]
+
+
+def write_mp4(path: Path, frames: Sequence[np.ndarray], fps: int = DEFAULT_FPS) -> None:
+    """Encode RGB ``frames`` as an H.264 MP4 at ``path``, atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path, keep_suffix=True) as tmp:
+        with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=2) as writer:
+            for frame in frames:
+                writer.append_data(frame)
+
+
+def render_episodes(
+    policy,
+    task: str,
+    demos: Sequence[Demo],
+    seeds: Sequence[int],
+    path_pattern: Path | str,
+    size: int = 128,
+    fps: int = DEFAULT_FPS,
+    camera: str = DEFAULT_CAMERA,
+    *,
+    demo_select: str,
+    max_steps: int,
+    stop_at_success: bool,
+    rng_seed: int,
+) -> list[Path]:
+    """Run the episodes of ``seeds`` as one batch and write video ``i`` to
+    ``str(path_pattern).format(i)``: the episode (left) beside its demonstration (right)."""
+    envs = [setup_rendering(env, size, camera) for env in make_envs(task, len(seeds) + 1)]
+    demo_env, envs = envs[0], envs[1:]
+    frames: list[list[np.ndarray]] = [[] for _ in seeds]
+    try:
+        rollout(policy, task, demos, seeds, demo_select=demo_select, max_steps=max_steps,
+                stop_at_success=stop_at_success, rng_seed=rng_seed, envs=envs,
+                on_step=lambda i, env: frames[i].append(render_frame(env)))  # fmt: skip
+        paths = []
+        for i, seed in enumerate(seeds):
+            demo = demos[choose_demo(seed, len(demos), rng_seed)]
+            path = Path(str(path_pattern).format(i))
+            write_mp4(path, side_by_side(frames[i], replay_frames(demo_env, demo)), fps)
+            paths.append(path)
+    finally:
+        for env in (demo_env, *envs):
+            env.close()
+    return paths

@@ -1,0 +1,70 @@
+"""Run folders: the resolved configuration (``config.json``) and the metrics log (JSON lines,
+mirrored to TensorBoard), shared by pre-training, fine-tuning and PPO experts."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from torch.utils.tensorboard import SummaryWriter
+
+from demoformer.errors import UserError
+from demoformer.io.atomic import read_json, write_json
+
+METRICS_FILE = "metrics.jsonl"
+CONFIG_FILE = "config.json"
+
+
+def write_config(run_dir: Path, resolved: dict, resume: bool = False) -> None:
+    """Write the run's resolved configuration; when resuming, refuse other options than those
+    the run was started with (naming the keys that differ)."""
+    path = Path(run_dir) / CONFIG_FILE
+    if resume and path.exists():
+        old, new = read_json(path), json.loads(json.dumps(resolved))
+        if old != new:
+            diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+            raise UserError(
+                f"{run_dir}: was started with other options ({', '.join(diff)}); "
+                "resume it with the same ones, or use another --out"
+            )
+    write_json(path, resolved)
+
+
+class RunLogger:
+    """Appends metric records to ``metrics.jsonl`` and mirrors numbers to TensorBoard.
+
+    On resume the log is cut back to ``offset`` bytes (what the saved state had seen), so a
+    resumed run's log equals an uninterrupted one's.
+    """
+
+    def __init__(self, run_dir: Path, offset: int = 0, purge_step: int | None = None):
+        self.path = Path(run_dir) / METRICS_FILE
+        with open(self.path, "a+b") as f:
+            f.truncate(offset)
+        self.file = open(self.path, "a")
+        self.tb = SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=purge_step)
+
+    def log(self, record: dict) -> None:
+        """Write one record; its numeric fields go to TensorBoard at ``record['step']``."""
+        self.file.write(json.dumps(record) + "\n")
+        self.file.flush()
+        step = record.get("step", 0)
+        for key, value in record.items():
+            if key != "step" and isinstance(value, int | float) and math.isfinite(value):
+                self.tb.add_scalar(key, value, step)
+            elif isinstance(value, dict):
+                for sub, v in value.items():
+                    if isinstance(v, int | float):
+                        self.tb.add_scalar(f"{key}/{sub}", v, step)
+
+    @property
+    def offset(self) -> int:
+        """Bytes written so far (saved with the training state)."""
+        self.file.flush()
+        return self.path.stat().st_size
+
+    def close(self) -> None:
+        """Flush and close both logs."""
+        self.file.close()
+        self.tb.close()

@@ -1,0 +1,162 @@
+"""The reproduction report: ``results.csv`` to figures, tables and ``REPORT.md``.
+
+Only matplotlib and numpy are needed; the report never imports torch or Meta-World.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from demoformer.errors import UserError
+from demoformer.io.atomic import write_bytes_atomic
+from demoformer.reproduce.figures import figure1, figure2
+from demoformer.reproduce.results import (
+    ARCH_LABELS,
+    CELL,
+    INIT_LABELS,
+    META_FILE,
+    SETTING_TITLES,
+    aggregate,
+    load_results,
+    per_task,
+)
+
+ML_NOTE = (
+    "ML10/ML45 here borrow Meta-World's task lists only: observations stay goal-observable and "
+    "adaptation is from demonstrations, which is not Meta-World's meta-RL protocol."
+)
+PAPER_CLAIMS = (
+    "The paper reports that Reptile initialisation beats random initialisation, that the "
+    "transformer beats the LSTM, and 100% success on a new task with fewer than 15 "
+    "demonstrations. Here:"
+)
+REPORT_TEMPLATE = """\
+# Reproduction: Transformer-based Meta-Imitation Learning for Robotic Manipulation
+
+## Run
+
+{run}
+## Figures
+
+![Figure 1](figure1.png)
+
+![Figure 2](figure2.png)
+
+{tables}
+## What it shows
+
+{findings}
+"""
+
+
+def _pct(value: float) -> str:
+    """A success rate as a percentage with one decimal."""
+    return f"{100 * value:.1f}"
+
+
+def _mean_std(cell: dict[str, Any]) -> str:
+    """A cell's "mean ± std" success in %."""
+    return f"{_pct(cell['mean'])} ± {_pct(cell['std'])}"
+
+
+def _pivot(cells: list[dict[str, Any]], keys: tuple[str, ...], fmt: Callable) -> str:
+    """A table with one row per distinct ``keys`` value and one column per K."""
+    ks = sorted({c["k"] for c in cells})
+    rows: dict[tuple, dict[int, str]] = {}
+    for c in cells:
+        rows.setdefault(tuple(c[key] for key in keys), {})[c["k"]] = fmt(c)
+    body = [[*key, *(by_k.get(k, "–") for k in ks)] for key, by_k in rows.items()]
+    lines = [[*keys, *(f"K={k}" for k in ks)], ["---"] * (len(keys) + len(ks)), *body]
+    return "\n".join("| " + " | ".join(line) + " |" for line in lines)
+
+
+def markdown_tables(rows: list[dict[str, Any]]) -> str:
+    """A summary table (mean ± std over seeds, %) and a per-task table (mean over seeds, %)."""
+    summary = _pivot(aggregate(rows), ("setting", "init", "arch"), _mean_std)
+    tasks = _pivot(per_task(rows), ("setting", "task", "init", "arch"), lambda c: _pct(c["mean"]))
+    return (
+        "## Success rate (%): mean ± std (ddof=0) over seeds of the mean over test tasks\n\n"
+        f"{summary}\n\n## Success rate (%) per test task: mean over seeds\n\n{tasks}\n"
+    )
+
+
+def _arm(init: str, arch: str) -> str:
+    """A readable name of an (init, arch) arm, e.g. "Reptile Transformer"."""
+    return f"{INIT_LABELS.get(init, init)} {ARCH_LABELS.get(arch, arch)}"
+
+
+def _compare(cells: dict[tuple, dict], setting: str, other: tuple[str, str], k: int) -> str | None:
+    """A sentence comparing Reptile Transformer with ``other`` at K, or None if either is absent."""
+    a, b = cells.get((setting, "reptile", "transformer", k)), cells.get((setting, *other, k))
+    if a is None or b is None:
+        return None
+    verb = "above" if a["mean"] > b["mean"] else "below" if a["mean"] < b["mean"] else "equal to"
+    return (
+        f"At K={k}, Reptile Transformer reaches {_mean_std(a)}%, {verb} "
+        f"{_arm(*other)} at {_mean_std(b)}%."
+    )
+
+
+def findings(rows: list[dict[str, Any]]) -> str:
+    """Facts computed from the results, per setting, to set against the paper's claims."""
+    cells = {tuple(c[key] for key in CELL): c for c in aggregate(rows)}
+    tasks = per_task(rows)
+    out = [PAPER_CLAIMS if cells else "There are no results rows.", ""]
+    for setting in dict.fromkeys(s for s, *_ in cells):
+        ks = sorted({k for s, _, _, k in cells if s == setting})
+        few = [k for k in (1, 5) if k in ks] or ks[:1]
+        lines = [_compare(cells, setting, ("random", "transformer"), k) for k in few]
+        lines.append(_compare(cells, setting, ("reptile", "lstm"), ks[0]))
+        best = max((c for c in cells.values() if c["setting"] == setting), key=lambda c: c["mean"])
+        arm = _arm(best["init"], best["arch"])
+        lines.append(f"The best mean success is {_pct(best['mean'])}% ({arm}, K={best['k']}).")
+        perfect = [c for c in tasks if c["setting"] == setting and c["mean"] == 1.0]
+        lines.append(f"{len(perfect)} (task, init, arch, K) cell(s) reach 100% on every seed.")
+        if perfect:
+            c = min(perfect, key=lambda c: c["k"])
+            arm = _arm(c["init"], c["arch"])
+            lines.append(f"The smallest K with 100% on a task is {c['k']} ({c['task']}, {arm}).")
+        out += [f"**{SETTING_TITLES.get(setting, setting)}**", ""]
+        out += [f"- {line}" for line in lines if line] + [""]
+        if setting in ("ml10", "ml45") and ML_NOTE not in out:
+            out += [ML_NOTE, ""]
+    return "\n".join(out)
+
+
+def _run_section(directory: Path) -> str:
+    """The run's command, profile, backend, versions and wall time, from reproduce.json."""
+    path = directory / META_FILE
+    if not path.exists():
+        return f"No `{META_FILE}` was found: the command, profile, versions and time are unknown.\n"
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise UserError(f"{path}: malformed JSON ({e})") from e
+    wall = meta.get("wall_time_s")
+    versions = ", ".join(f"{k} {v}" for k, v in (meta.get("versions") or {}).items())
+    lines = [
+        f"- Command: `{meta.get('command', 'unknown')}`",
+        f"- Profile: `{meta.get('profile_name', 'unknown')}`",
+        f"- Backend: {meta.get('backend', 'unknown')}",
+        f"- Versions: {versions or 'unknown'}",
+        f"- Wall time: {f'{wall / 60:.1f} min' if wall is not None else 'unknown'}",
+        f"- Started: {meta.get('started') or 'unknown'}; finished: "
+        f"{meta.get('finished') or 'not recorded (the run may not have finished)'}",
+    ]
+    sizes = json.dumps(meta.get("config", {}), indent=2, sort_keys=True)
+    return "\n".join(lines) + f"\n\nResolved configuration:\n\n```json\n{sizes}\n```\n"
+
+
+def write_report(directory: str | Path) -> Path:
+    """Write figure1.png, figure2.png and REPORT.md into ``directory``; return REPORT.md's path."""
+    directory = Path(directory)
+    rows, run = load_results(directory), _run_section(directory)
+    text = REPORT_TEMPLATE.format(run=run, tables=markdown_tables(rows), findings=findings(rows))
+    figure1(rows, directory / "figure1.png")
+    figure2(rows, directory / "figure2.png")
+    path = directory / "REPORT.md"
+    write_bytes_atomic(path, text.encode("utf-8"))
+    return path

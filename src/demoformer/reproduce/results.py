@@ -1,0 +1,106 @@
+"""The results table of a reproduction (``results.csv``, one row per cell): its columns, the
+labels of settings, initialisations and architectures, and the aggregates the report shows.
+
+"±" values are the standard deviation over seeds of the per-seed success rate (itself the mean
+over the test tasks), as population standard deviation (numpy's ``ddof=0``).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from demoformer.errors import UserError
+
+RESULTS_FILE = "results.csv"
+META_FILE = "reproduce.json"
+FLOATS = ("success_rate", "ci_low", "ci_high", "mean_return")
+COLUMNS = ("setting", "init", "arch", "k", "seed", "task", *FLOATS, "episodes")
+CONVERTERS = {"k": int, "seed": int, "episodes": int} | dict.fromkeys(FLOATS, float)
+SETTING_TITLES = {
+    "within-push": "Transfer within Push",
+    "push-to-pick-place": "Push → Pick-Place",
+    "reach-to-pick-place": "Reach → Pick-Place",
+    "ml10": "ML10 task lists (goal-observable)",
+    "ml45": "ML45 task lists (goal-observable)",
+}
+INIT_LABELS = {
+    "random": "Random init",
+    "reptile": "Reptile",
+    "multitask": "Multi-Task",
+    "multitask-noft": "Multi-Task, no fine-tuning",
+}
+ARCH_LABELS = {"transformer": "Transformer", "lstm": "LSTM"}
+ORDERS = {"setting": list(SETTING_TITLES), "init": list(INIT_LABELS), "arch": list(ARCH_LABELS)}
+CELL = ("setting", "init", "arch", "k")
+TASK_CELL = ("setting", "task", "init", "arch", "k")
+Arm = tuple[str, str, str]  # (init, arch, legend label)
+
+
+def load_results(directory: str | Path) -> list[dict[str, Any]]:
+    """The rows of ``directory/results.csv``, with numeric fields as int or float."""
+    path = Path(directory) / RESULTS_FILE
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            missing = [c for c in COLUMNS if c not in (reader.fieldnames or [])]
+            if missing:
+                raise UserError(f"{path}: malformed header, missing column(s) {', '.join(missing)}")
+            return [_parse_row(path, reader.line_num, row) for row in reader]
+    except (OSError, csv.Error, UnicodeDecodeError) as e:
+        raise UserError(f"{path}: cannot read ({getattr(e, 'strerror', None) or e})") from e
+
+
+def _parse_row(path: Path, line: int, row: dict[str | None, Any]) -> dict[str, Any]:
+    """One CSV row with its numeric fields converted; UserError naming the line if malformed."""
+    if None in row or None in row.values() or "" in row.values():
+        raise UserError(f"{path}: line {line}: wrong number of fields or an empty field")
+    try:
+        parsed = {c: CONVERTERS.get(c, str)(row[c]) for c in COLUMNS}
+    except ValueError as e:
+        raise UserError(f"{path}: line {line}: {e}") from None
+    if not 0.0 <= parsed["success_rate"] <= 1.0:
+        raise UserError(f"{path}: line {line}: success_rate {parsed['success_rate']} not in [0, 1]")
+    return parsed
+
+
+def _rank(value: str, order: list[str]) -> tuple[int, str]:
+    """Sort key: known values in their listed order, then unknown ones alphabetically."""
+    return (order.index(value) if value in order else len(order), value)
+
+
+def _sort_key(cell: dict[str, Any]) -> tuple:
+    """Sort key of a cell: setting, task (if any), init and arch in paper order, then K."""
+    setting, init, arch = (_rank(cell[key], order) for key, order in ORDERS.items())
+    return (setting, cell.get("task", ""), init, arch, cell["k"])
+
+
+def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (setting, init, arch, k): ``mean`` and ``std`` (ddof=0) over seeds of the per-seed
+    mean success over tasks, with ``n_seeds``, total ``episodes`` and ``seed_means`` by seed."""
+    per_seed: dict[tuple, dict[int, list[float]]] = defaultdict(lambda: defaultdict(list))
+    episodes: dict[tuple, int] = defaultdict(int)
+    for row in rows:
+        cell = tuple(row[c] for c in CELL)
+        per_seed[cell][row["seed"]].append(row["success_rate"])
+        episodes[cell] += row["episodes"]
+    cells = []
+    for cell, seeds in per_seed.items():
+        means = [float(np.mean(seeds[seed])) for seed in sorted(seeds)]
+        stats = {"mean": float(np.mean(means)), "std": float(np.std(means, ddof=0))}
+        extra = {"n_seeds": len(means), "episodes": episodes[cell], "seed_means": means}
+        cells.append({**dict(zip(CELL, cell)), **stats, **extra})
+    return sorted(cells, key=_sort_key)
+
+
+def per_task(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (setting, task, init, arch, k): the mean success over seeds, as ``mean``."""
+    groups: dict[tuple, list[float]] = defaultdict(list)
+    for row in rows:
+        groups[tuple(row[c] for c in TASK_CELL)].append(row["success_rate"])
+    cells = [{**dict(zip(TASK_CELL, key)), "mean": float(np.mean(v))} for key, v in groups.items()]
+    return sorted(cells, key=_sort_key)

@@ -1,0 +1,113 @@
+"""The paper's grid in one command: settings x initialisations x architectures x K x seeds x
+test tasks. Collects the demonstrations, runs every unit of the grid (``grid``) on the local
+cores or on Ray, and writes ``results.csv`` and the report. A re-run skips finished units."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import os
+import shlex
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from demoformer.backends import Unit, run_units
+from demoformer.config import Config
+from demoformer.data.collect import collect
+from demoformer.data.store import task_file
+from demoformer.errors import UserError
+from demoformer.io.atomic import read_json, write_bytes_atomic, write_json
+from demoformer.io.platform import package_versions
+from demoformer.reproduce.grid import grid, run_cell
+from demoformer.reproduce.profiles import plan
+from demoformer.reproduce.report import write_report
+from demoformer.reproduce.results import COLUMNS, META_FILE, RESULTS_FILE
+
+WHERE = ("parallel",)
+"""Sections that say where units run, not what they compute: a resumed reproduction may change
+them."""
+
+
+def write_results(path: Path, rows: list[dict]) -> None:
+    """Write ``results.csv`` (one row per cell, in grid order) atomically."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in sorted(rows, key=lambda r: tuple(str(r[c]) for c in COLUMNS[:6])):
+        writer.writerow({c: row[c] for c in COLUMNS})
+    write_bytes_atomic(path, buffer.getvalue().encode())
+
+
+def _what(tree: dict) -> dict:
+    """The resolved tree less the sections that only say where units run, and the data folder."""
+    tree = {k: dict(v) for k, v in tree.items()}
+    for section in WHERE:
+        del tree[section]
+    del tree["grid"]["data"]
+    return tree
+
+
+def _collect_all(config: Config, data: Path, workers: int) -> None:
+    """Collect what the grid reads: the pre-training tasks' demonstrations (at least max K)
+    and max K of each task that is only tested."""
+    plans = plan(config)
+    pretraining = sorted({t for p in plans for t in (*p.train, *p.validation)})
+    test_only = sorted({t for p in plans for t in p.test} - set(pretraining))
+    max_k = max(map(int, config.grid.values("ks")))
+    for tasks, count in ((pretraining, max(config.collect.num_demos, max_k)), (test_only, max_k)):
+        if tasks:
+            collect(tasks, data, config.collect, num_demos=count, workers=workers)
+    missing = [t for t in (*pretraining, *test_only) if not task_file(data, t).exists()]
+    if missing:
+        raise UserError(
+            f"no demonstrations of {', '.join(missing)}: their experts succeed too rarely;"
+            " train them longer (demoformer expert train --timesteps) or choose other --settings"
+        )
+
+
+def reproduce(out: Path | str, config: Config, profile_name: str = "") -> Path:
+    """Run (or resume) the whole reproduction of ``config`` into ``out`` and write its report."""
+    start = time.monotonic()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    info_path = out / META_FILE
+    info = read_json(info_path) if info_path.exists() else {}
+    resolved = dataclasses.asdict(config)
+    if info and _what(info.get("config", {})) != _what(resolved):
+        raise UserError(f"{out}: holds a reproduction with other options; use another --out")
+    command = " ".join(["demoformer", *map(shlex.quote, sys.argv[1:])])
+    info.update(command=info.get("command") or command, profile_name=profile_name,
+                config=resolved,
+                backend=config.parallel.backend, versions=package_versions(),
+                started=info.get("started") or _now(), finished=None,
+                wall_time_s=info.get("wall_time_s", 0.0))  # fmt: skip
+    write_json(info_path, info)
+    parallel = config.parallel
+    workers = parallel.workers or os.cpu_count() or 1
+    data = Path(config.grid.data) if config.grid.data else out / "data"
+    _collect_all(config, data, workers)
+    rows: dict[str, dict] = {}
+
+    def record(unit: Unit, result: Any) -> None:
+        if unit.fn is run_cell:
+            rows[unit.key] = result
+            write_results(out / RESULTS_FILE, list(rows.values()))
+
+    try:
+        units = grid(config, str(data), str(out))
+        run_units(units, parallel.backend, workers, parallel.address or None, on_result=record)
+    finally:
+        info["wall_time_s"] += time.monotonic() - start
+        write_json(info_path, info)
+    info["finished"] = _now()
+    write_json(info_path, info)
+    write_report(out)
+    return out
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")

@@ -1,0 +1,122 @@
+"""The reproduction end to end on the smoke profile: both backends agree, results and report
+are written, and a killed reproduction resumes without redoing finished cells."""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from demoformer.cli import main
+from demoformer.errors import UserError
+from demoformer.reproduce.grid import grid
+from demoformer.reproduce.profiles import build_config
+from demoformer.reproduce.results import COLUMNS as RESULT_COLUMNS
+from demoformer.reproduce.run import reproduce
+
+
+def smoke(data, **parallel):
+    """The smoke profile reading ``data``, its units run as ``parallel`` says."""
+    return build_config(
+        "smoke", {"grid.data": str(data)}, {f"parallel.{k}": v for k, v in parallel.items()}
+    )
+
+
+def _data_copy(small_data, tmp_path):
+    data = tmp_path / "data"
+    shutil.copytree(small_data, data)
+    return data
+
+
+def _rows(out):
+    with open(out / "results.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def _cell_results(out):
+    return {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("eval.json")}
+
+
+@pytest.fixture(scope="module")
+def local_run(small_data, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("local")
+    data = _data_copy(small_data, tmp)
+    return reproduce(tmp / "out", smoke(data), "smoke"), data
+
+
+@pytest.mark.sim
+def test_smoke_writes_results_and_report(local_run):
+    out, _ = local_run
+    rows = _rows(out)
+    cells = [u for u in grid(build_config("smoke"), "d", "o") if "cells" in u.key]
+    assert len(rows) == len(cells) == 5 * 2  # five arms x two values of K, one seed, one task
+    assert tuple(rows[0]) == tuple(RESULT_COLUMNS)
+    assert {r["init"] for r in rows} == {"random", "multitask", "multitask-noft", "reptile"}
+    for r in rows:
+        assert 0.0 <= float(r["ci_low"]) <= float(r["success_rate"]) <= float(r["ci_high"]) <= 1
+        assert r["episodes"] == "2" and r["task"] == "pick-place-v3"
+    for name in ("REPORT.md", "figure1.png", "figure2.png", "reproduce.json"):
+        assert (out / name).stat().st_size > 0
+    assert "demoformer" in (out / "REPORT.md").read_text()
+
+
+@pytest.mark.sim
+def test_rerun_skips_finished_cells(local_run):
+    out, data = local_run
+    before = _cell_results(out)
+    reproduce(out, smoke(data), "smoke")
+    assert _cell_results(out) == before
+
+
+@pytest.mark.sim
+def test_ray_backend_gives_the_same_results(local_run, tmp_path):
+    pytest.importorskip("ray")
+    out, data = local_run
+    ray_out = reproduce(tmp_path / "ray", smoke(data, backend="ray"), "smoke")
+    assert _rows(ray_out) == _rows(out)
+
+
+@pytest.mark.sim
+def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path):
+    out, data = local_run
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "demoformer.cli", "reproduce", "--profile", "smoke",
+           "--out", str(killed), "--data", str(data)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:
+        if len(list((killed / "cells").rglob("eval.json"))) >= 3:
+            break
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = _cell_results(killed)
+    assert finished, "the reproduction was killed before any cell finished"
+    reproduce(killed, smoke(data), "smoke")
+    after = _cell_results(killed)
+    assert all(after[p] == t for p, t in finished.items())  # finished cells were not redone
+    assert _rows(killed) == _rows(out)
+
+
+def test_bad_profile_override_is_refused(tmp_path, capsys):
+    with pytest.raises(UserError, match="unknown configuration key 'episodes'; did you mean"):
+        build_config("quick", {"episodes": "3"})
+    with pytest.raises(UserError, match="must be of type int"):
+        build_config("quick", {"eval.episodes": "many"})
+    with pytest.raises(UserError, match="unknown setting"):
+        build_config("quick", {"grid.settings": "within-pusj"})
+    with pytest.raises(UserError, match="unknown profile"):
+        build_config("fast")
+    argv = ["reproduce", "--out", str(tmp_path / "r"), "--set", "eval.episodes=many"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "eval.episodes must be of type int" in err and len(err.splitlines()) == 1
+    assert main([*argv[:3], "--set", "episodes"]) == 2
+    assert "expected SECTION.FIELD=VALUE" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

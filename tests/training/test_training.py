@@ -1,0 +1,412 @@
+"""The L_bc loss and its masking, Reptile, early stopping, pre-training (with resume and without
+leakage) and fine-tuning on K demonstrations."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from demoformer.cli import main
+from demoformer.config import Config
+from demoformer.data.pairs import PairBatch, all_pairs, collate_pairs
+from demoformer.data.store import DemoDataset, read_task_file
+from demoformer.errors import UserError
+from demoformer.io.tensors import load_tensors
+from demoformer.policies import build_policy
+from demoformer.policies.checkpoint import load_policy
+from demoformer.training import adapt as adapt_module
+from demoformer.training import pretrain as pretrain_module
+from demoformer.training.adapt import make_adam, pairs_loss
+from demoformer.training.early_stopping import EarlyStopping
+from demoformer.training.finetune import finetune
+from demoformer.training.loss import batch_loss, bc_loss
+from demoformer.training.pretrain import train
+from demoformer.training.reptile import Reptile, reptile_step
+
+TINY = {"policy.d_model": 32, "policy.max_demo_tokens": 32}
+
+
+def _key(name: str) -> str:
+    """A test's short option name as a dotted key of the configuration tree."""
+    return name if "." in name else "policy.arch" if name == "arch" else f"pretrain.{name}"
+
+
+def tiny_config(small_data, tmp_path=None, **overrides) -> Config:
+    """A seconds-long pre-training run on two reach tasks of reach-to-pick-place."""
+    out = str(tmp_path / "run") if tmp_path else "unused"
+    values = {
+        "pretrain.data": str(small_data),
+        "pretrain.setting": "reach-to-pick-place",
+        "pretrain.out": out,
+        "pretrain.tasks": "reach-v3,button-press-v3",
+        "pretrain.steps": 40,
+        "pretrain.eval_every": 20,
+        "pretrain.validation.demos": 2,
+        "pretrain.validation.heldout": 2,
+        "pretrain.validation.steps": 5,
+        "pretrain.batch_size": 8,
+        "pretrain.reptile.inner_batch_size": 8,
+        "pretrain.reptile.inner_steps": 4,
+        **TINY,
+    }
+    values.update({_key(k): v for k, v in overrides.items()})
+    return Config().override(values)
+
+
+def finetune_config(small_data, out, **adapt) -> Config:
+    """A fine-tuning run on ``small_data`` (``arch`` is the policy's, the rest ``adapt.*``)."""
+    arch = {"policy.arch": adapt.pop("arch")} if "arch" in adapt else {}
+    values = {"adapt.data": str(small_data), "adapt.out": str(out), **TINY, **arch}
+    return Config().override(values | {f"adapt.{k}": v for k, v in adapt.items()})
+
+
+@pytest.mark.sim
+def test_bc_loss_of_padded_batch_equals_pairs_one_by_one(small_data):
+    demos = DemoDataset(small_data).demos("push-v3")
+    pairs = all_pairs(demos[:3])
+    policy = build_policy(tiny_config(small_data).policy)
+    with torch.no_grad():
+        together = float(batch_loss(policy, collate_pairs(pairs)))
+        sums = [float(batch_loss(policy, collate_pairs([p]))) * len(p[0].obs) for p in pairs]
+    assert math.isclose(together, sum(sums) / sum(len(m.obs) for m, _ in pairs), rel_tol=1e-5)
+    assert len({len(m.obs) for m, _ in pairs}) > 1  # the batch really was padded
+
+
+def test_bc_loss_ignores_padding():
+    pred, target = torch.zeros(1, 3, 4), torch.ones(1, 3, 4)
+    target[0, 2] = 100.0
+    assert bc_loss(pred, target, torch.tensor([[True, True, False]])).item() == 4.0
+
+
+def test_reptile_update_equals_formula():
+    theta = [torch.tensor([1.0, 2.0]), torch.tensor([[0.5]])]
+    w = [torch.tensor([3.0, -2.0]), torch.tensor([[1.5]])]
+    reptile_step(theta, w, 0.25)
+    assert torch.allclose(theta[0], torch.tensor([1.5, 1.0]))
+    assert torch.allclose(theta[1], torch.tensor([[0.75]]))
+
+
+class SineTasks:
+    """Toy regression family: task = (amplitude, phase); the 'policy' maps x to A sin(x + p)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+
+    def task(self) -> tuple[float, float]:
+        return float(self.rng.uniform(0.2, 0.9)), float(self.rng.uniform(0, math.pi))
+
+    def batch(self, size: int, task: tuple[float, float]) -> PairBatch:
+        x = torch.from_numpy(self.rng.uniform(-5, 5, (size, 1, 1)).astype(np.float32))
+        y = (task[0] * torch.sin(x + task[1])).expand(size, 1, 4)
+        mask = torch.ones(size, 1, dtype=torch.bool)
+        return PairBatch(x, y, mask, x.expand(size, 1, 39).contiguous(), y.contiguous(), mask)
+
+
+class SineNet(torch.nn.Module):
+    """An MLP with the policies' forward signature (it ignores the demonstration)."""
+
+    def __init__(self):
+        super().__init__()
+        self.net = torch.nn.Sequential(
+            torch.nn.Linear(1, 40),
+            torch.nn.Tanh(),
+            torch.nn.Linear(40, 40),
+            torch.nn.Tanh(),
+            torch.nn.Linear(40, 4),
+        )
+
+    def forward(self, demo_obs, demo_actions, demo_mask, obs, mask):
+        return self.net(obs[..., :1])
+
+
+def _post_adaptation_loss(net: SineNet, family: SineTasks, task, steps: int = 5) -> float:
+    opt = torch.optim.Adam(net.parameters(), lr=0.01)
+    support = family.batch(10, task)
+    for _ in range(steps):
+        adapt_module.optimizer_step(net, opt, support, grad_clip=0)
+    with torch.no_grad():
+        return float(batch_loss(net, family.batch(200, task)))
+
+
+def test_reptile_beats_random_initialisation_on_sine_regression():
+    torch.manual_seed(0)
+    family = SineTasks(np.random.default_rng(0))
+    net = SineNet()
+    reptile = Reptile(
+        net,
+        torch.optim.Adam(net.parameters(), lr=0.01),
+        inner_steps=5,
+        inner_batch_size=10,
+        grad_clip=0,
+    )
+
+    class Sampler:
+        def batch(self, size, task):
+            return family.batch(size, task)
+
+    for epoch in range(300):
+        tasks = [family.task() for _ in range(4)]
+        reptile.meta_epoch(Sampler(), tasks, meta_lr=1.0 - 0.9 * epoch / 300, device="cpu")
+    meta_weights = {k: v.clone() for k, v in net.state_dict().items()}
+    reptile_losses, random_losses = [], []
+    for seed in range(3):
+        held_out = SineTasks(np.random.default_rng(100 + seed))
+        for _ in range(4):
+            task = held_out.task()
+            net.load_state_dict(meta_weights)
+            reptile_losses.append(_post_adaptation_loss(net, held_out, task))
+            torch.manual_seed(seed)
+            random_losses.append(_post_adaptation_loss(SineNet(), held_out, task))
+    # Reptile's initialisation adapts in 5 steps to under 60% of the random init's loss
+    assert np.mean(reptile_losses) < 0.6 * np.mean(random_losses), (
+        np.mean(reptile_losses),
+        np.mean(random_losses),
+    )
+
+
+def test_early_stopping_keeps_the_best_weights_and_stops_on_patience():
+    stopper = EarlyStopping(patience=2)
+    for step, loss in enumerate([3.0, 1.0, 2.0, 1.5]):
+        stopper.update(step, loss, {"w": torch.tensor([float(step)])})
+    assert stopper.best_step == 1 and stopper.best_weights["w"].item() == 1.0
+    assert stopper.should_stop and [h["best"] for h in stopper.history] == [1, 1, 0, 0]
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("arch", ["transformer", "lstm"])
+def test_training_lowers_the_loss(arch, small_data, tmp_path):
+    config = tiny_config(
+        small_data,
+        tmp_path,
+        method="multitask",
+        arch=arch,
+        steps=300,
+        lr=2e-3,
+        eval_every=300,
+        batch_size=8,
+    )
+    before_policy = build_policy(config.policy)
+    dataset = DemoDataset(small_data)
+    pairs = [p for t in ("reach-v3", "button-press-v3") for p in all_pairs(dataset.demos(t))]
+    train(config, progress_bar=False)
+    after_policy, _ = load_policy(tmp_path / "run")
+    torch.manual_seed(0)
+    before_policy.set_normalization(after_policy.obs_mean, after_policy.obs_std)
+    before, after = pairs_loss(before_policy, pairs), pairs_loss(after_policy, pairs)
+    assert after < 0.5 * before, (before, after)
+
+
+@pytest.mark.sim
+def test_pretraining_never_loads_test_tasks(small_data, tmp_path, monkeypatch):
+    loaded = []
+    original = DemoDataset.demos
+
+    def spy(self, task, k=None):
+        loaded.append(task)
+        return original(self, task, k)
+
+    monkeypatch.setattr(DemoDataset, "demos", spy)
+    train(tiny_config(small_data, tmp_path, method="reptile"), progress_bar=False)
+    assert set(loaded) == {"reach-v3", "button-press-v3", "button-press-wall-v3", "door-unlock-v3"}
+    assert "pick-place-v3" not in loaded  # a test task of the setting, present in the folder
+
+
+@pytest.mark.sim
+def test_validation_curve_and_best_step_are_logged(small_data, tmp_path):
+    train(tiny_config(small_data, tmp_path, method="reptile"), progress_bar=False)
+    records = [
+        json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().split("\n") if x
+    ]
+    vals = [r for r in records if "val_loss" in r]
+    assert len(vals) >= 2 and all(
+        set(r["val_per_task"]) == {"button-press-wall-v3", "door-unlock-v3"} for r in vals
+    )
+    best = min(vals, key=lambda r: r["val_loss"])
+    _, meta = load_policy(tmp_path / "run")
+    assert meta["best_step"] == best["step"] == records[-1]["best_step"]
+
+
+class Interrupt(Exception):
+    pass
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("method", ["multitask", "reptile"])
+def test_resume_after_kill_equals_uninterrupted(method, small_data, tmp_path, monkeypatch):
+    import demoformer.training.reptile as reptile_module
+
+    whole = train(tiny_config(small_data, tmp_path / "a", method=method), progress_bar=False)
+    module = pretrain_module if method == "multitask" else reptile_module
+    original, calls = module.optimizer_step, []
+
+    def dying_step(*args, **kwargs):
+        calls.append(1)
+        if len(calls) > 30:  # killed after the checkpoint at step 20, before the end at 40
+            raise Interrupt
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(module, "optimizer_step", dying_step)
+    config = tiny_config(small_data, tmp_path / "b", method=method)
+    with pytest.raises(Interrupt):
+        train(config, progress_bar=False)
+    monkeypatch.undo()
+    with pytest.raises(UserError, match="--resume"):
+        train(config, progress_bar=False)
+    config = config.override({"pretrain.resume": True})
+    with pytest.raises(UserError, match="other options"):
+        train(config.override({"pretrain.lr": config.pretrain.lr * 2}), progress_bar=False)
+    resumed = train(config, progress_bar=False)
+    a, b = load_tensors(whole / "model.safetensors"), load_tensors(resumed / "model.safetensors")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert (whole / "metrics.jsonl").read_text() == (resumed / "metrics.jsonl").read_text()
+
+
+@pytest.mark.sim
+def test_finetune_reads_only_its_k_demonstrations(small_data, tmp_path, monkeypatch):
+    pre = train(tiny_config(small_data, tmp_path, method="multitask", steps=20), progress_bar=False)
+    seen = []
+    original = adapt_module.adapt
+
+    def spy(policy, demos, rng, **options):
+        seen.extend((d.task, d.seed) for d in demos)
+        return original(policy, demos, rng, **options)
+
+    monkeypatch.setattr("demoformer.training.finetune.adapt", spy)
+    ft = finetune(
+        finetune_config(
+            small_data, tmp_path / "ft", task="pick-place-v3", num_demos=2, run=str(pre), steps=5
+        )
+    )
+    first_two = DemoDataset(small_data).demos("pick-place-v3", 2)
+    assert seen == [("pick-place-v3", d.seed) for d in first_two]
+    stored, _ = read_task_file(ft / "demonstrations.hdf5")
+    assert [d.seed for d in stored] == [d.seed for d in first_two]
+    _, meta = load_policy(ft)
+    assert meta["demo_seeds"] == [d.seed for d in first_two] and meta["task"] == "pick-place-v3"
+
+
+@pytest.mark.sim
+def test_finetune_changes_weights_unless_steps_is_zero(small_data, tmp_path):
+    pre = train(tiny_config(small_data, tmp_path, method="multitask", steps=20), progress_bar=False)
+    base = load_tensors(pre / "model.safetensors")
+    for steps in (0, 5):
+        out = tmp_path / f"ft{steps}"
+        ft = finetune(
+            finetune_config(
+                small_data, out, task="pick-place-v3", num_demos=1, run=str(pre), steps=steps
+            )
+        )
+        tuned = load_tensors(ft / "model.safetensors")
+        same = all(torch.equal(base[k], tuned[k]) for k in base)
+        assert same == (steps == 0)
+
+
+@pytest.mark.sim
+def test_random_init_and_both_architectures_finetune(small_data, tmp_path):
+    for arch in ("transformer", "lstm"):
+        ft = finetune(
+            finetune_config(
+                small_data, tmp_path / arch, task="push-v3", num_demos=3, init="random",
+                arch=arch, steps=5,
+            )
+        )  # fmt: skip
+        policy, meta = load_policy(ft)
+        assert policy.config.arch == arch and meta["init"] == "random"
+
+
+@pytest.mark.sim
+def test_finetune_cli_refuses_more_demos_than_available(small_data, tmp_path, capsys):
+    argv = [
+        "finetune",
+        "--task",
+        "push-v3",
+        "--num-demos",
+        "7",
+        "--data",
+        str(small_data),
+        "--out",
+        str(tmp_path / "ft"),
+        "--init",
+        "random",
+    ]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "7 demonstrations asked for, 6 available" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "ft").exists()
+
+
+@pytest.mark.sim
+def test_adapt_with_one_demonstration_pairs_it_with_itself(small_data):
+    demo = DemoDataset(small_data).demos("push-v3", 1)
+    assert all_pairs(demo) == [(demo[0], demo[0])]
+    policy = build_policy(tiny_config(small_data).policy)
+    before = pairs_loss(policy, all_pairs(demo))
+    adapt_module.adapt(policy, demo, np.random.default_rng(0), steps=30, lr=3e-3, batch_size=16,
+                       grad_clip=1.0)  # fmt: skip
+    assert pairs_loss(policy, all_pairs(demo)) < before
+    assert make_adam(policy, 1e-3).defaults["lr"] == 1e-3
+
+
+@pytest.mark.sim
+def test_cli_train_finetune_evaluate_chain(small_data, tmp_path, capsys):
+    """The three commands chained as a user types them (options named --run included)."""
+    pre, ft = tmp_path / "pre", tmp_path / "ft"
+    common = ["--data", str(small_data), "--device", "cpu", "--d-model", "32"]
+    assert (
+        main(
+            [
+                "train",
+                "--method",
+                "multitask",
+                "--setting",
+                "reach-to-pick-place",
+                "--tasks",
+                "reach-v3",
+                "--steps",
+                "4",
+                "--eval-every",
+                "4",
+                "--val-demos",
+                "2",
+                "--val-heldout",
+                "2",
+                "--val-steps",
+                "1",
+                "--out",
+                str(pre),
+                *common,
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "finetune",
+                "--run",
+                str(pre),
+                "--task",
+                "pick-place-v3",
+                "--num-demos",
+                "2",
+                "--steps",
+                "2",
+                "--out",
+                str(ft),
+                *common[:4],
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            ["evaluate", "--run", str(ft), "--episodes", "2", "--max-steps", "5", "--device", "cpu"]
+        )
+        == 0
+    )
+    assert "pick-place-v3" in capsys.readouterr().out
+    assert json.loads((ft / "eval.json").read_text())["episodes"] == 2
