@@ -16,7 +16,7 @@ from demoformer.policies import PolicyConfig, build_policy, preset
 from demoformer.policies.base import pad_demonstrations, subsample_demo
 from demoformer.policies.checkpoint import load_policy, save_policy
 
-ARCHS = ("transformer", "lstm")
+ARCHS = ("transformer", "lstm", "mlp")
 TOL = 1e-5
 
 
@@ -252,3 +252,26 @@ def test_config_round_trip_and_presets() -> None:
     assert preset("paper", "transformer").d_model > preset("cpu", "transformer").d_model
     with pytest.raises(UserError):
         preset("huge", "transformer")
+
+
+def test_mlp_ignores_the_demonstration_and_clones_behaviour() -> None:
+    """The BC baseline reads only the observation, and Adam on L_bc fits a linear expert."""
+    policy = make_policy("mlp")
+    obs, mask = episodes([6, 6])
+    first = teacher_forced(policy, make_demos([5, 5], seed=1), obs, mask)
+    other = teacher_forced(policy, make_demos([3, 9], seed=7), obs, mask)
+    np.testing.assert_array_equal(first, other)
+    rng = np.random.default_rng(0)
+    weights = rng.normal(size=(39, 4)).astype(np.float32) * 0.1
+    target = torch.tanh(obs @ torch.from_numpy(weights))
+    demo = pad_demonstrations(make_demos([4, 4]))
+    policy.train()
+    optimizer = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(150):
+        loss = ((policy(*demo, obs, mask) - target) ** 2).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.1 * losses[0]

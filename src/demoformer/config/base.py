@@ -9,7 +9,7 @@ from typing import Literal, get_args
 from demoformer.config.args import field_kind
 from demoformer.errors import UserError
 
-Arch = Literal["transformer", "lstm"]
+Arch = Literal["transformer", "lstm", "mlp"]
 Method = Literal["reptile", "multitask", "single"]
 Start = Literal["pretrained", "random"]
 DemoSelect = Literal["seed", "all"]

@@ -14,7 +14,8 @@ class PolicyConfig(Section):
     """Architecture and sizes of the demonstration-conditioned policy (saved with every model)."""
 
     arch: Arch = "transformer"
-    """transformer (encoder-decoder) or lstm (the one-shot-imitation baseline)."""
+    """transformer (encoder-decoder), lstm (the one-shot-imitation baseline) or mlp (per-task
+    behaviour cloning from the observation alone: it ignores the demonstration)."""
     obs_dim: int = 39
     """Size of one raw Meta-World observation."""
     action_dim: int = 4
@@ -39,10 +40,15 @@ class PolicyConfig(Section):
     """LSTM: hidden size of the demonstration encoder, the attention and the core."""
     lstm_layers: int = 1
     """LSTM: stacked layers of the encoder and of the core."""
+    mlp_hidden: int = 256
+    """MLP: width of each hidden layer."""
+    mlp_layers: int = 2
+    """MLP: hidden layers (ReLU)."""
 
     def check(self) -> None:
         positive = ("obs_dim", "action_dim", "d_model", "n_heads", "n_encoder_layers", "d_ff")
         positive += ("n_decoder_layers", "max_episode_steps", "lstm_hidden", "lstm_layers")
+        positive += ("mlp_hidden", "mlp_layers")
         _at_least(self, 1, *positive)
         if self.d_model % self.n_heads:
             raise UserError(f"d_model {self.d_model} is not divisible by n_heads {self.n_heads}")

@@ -1,10 +1,12 @@
-"""Demonstration-conditioned policies: the transformer and the LSTM baseline, by name."""
+"""Demonstration-conditioned policies by name: the transformer, the LSTM baseline and the MLP of
+per-task behaviour cloning."""
 
 from __future__ import annotations
 
 from demoformer.config import PolicyConfig
 from demoformer.errors import UserError
 from demoformer.policies.base import DemoConditionedPolicy
+from demoformer.policies.mlp import MLPPolicy
 from demoformer.policies.presets import PRESETS, preset
 from demoformer.policies.recurrent import RecurrentPolicy
 from demoformer.policies.transformer import TransformerPolicy
@@ -12,6 +14,7 @@ from demoformer.policies.transformer import TransformerPolicy
 POLICIES: dict[str, type[DemoConditionedPolicy]] = {
     "transformer": TransformerPolicy,
     "lstm": RecurrentPolicy,
+    "mlp": MLPPolicy,
 }
 
 
@@ -28,6 +31,7 @@ __all__ = [
     "POLICIES",
     "PRESETS",
     "DemoConditionedPolicy",
+    "MLPPolicy",
     "PolicyConfig",
     "RecurrentPolicy",
     "TransformerPolicy",
