@@ -166,6 +166,41 @@ def cmd_info(p: argparse.ArgumentParser) -> None:
 
 
 @command
+def cmd_import(p: argparse.ArgumentParser) -> None:
+    """Import your own demonstrations (npz, HDF5 or Minari) into a dataset folder, checked first."""
+    p.add_argument("src", type=Path, help="npz or HDF5 file, or Minari dataset folder")
+    p.add_argument("--out", type=Path, required=True, help="dataset folder (created or topped up)")
+    _config_options(p, [("imports", "")])
+
+    def run(args) -> None:
+        from demoformer.data.imports import import_demos
+
+        config = _config(args).imports
+        added = import_demos(args.src, args.out, config)
+        print(f"imported {added} demonstrations of {config.task} into {args.out}")
+
+    p.set_defaults(handler=run)
+
+
+@command
+def cmd_export(p: argparse.ArgumentParser) -> None:
+    """Export a dataset folder: one Minari dataset per task, under a Minari datasets root."""
+    p.add_argument("data", type=Path, help="dataset folder")
+    p.add_argument("--out", type=Path, required=True, help="Minari datasets root to write into")
+    _config_options(p, [("export", "")])
+
+    def run(args) -> None:
+        from demoformer.data.minari_io import export_minari
+
+        ids = export_minari(args.data, args.out, _config(args).export)
+        print(
+            f"wrote {', '.join(ids)} under {args.out} (load with MINARI_DATASETS_PATH={args.out})"
+        )
+
+    p.set_defaults(handler=run)
+
+
+@command
 def cmd_train(p: argparse.ArgumentParser) -> None:
     """Pre-train a policy: Reptile, multi-task, or plain training on given tasks."""
     sections = [("pretrain", ""), ("pretrain.reptile", ""), ("pretrain.validation", "val-")]

@@ -28,6 +28,7 @@ from demoformer.config.base import (
     Section,
 )
 from demoformer.config.grid import GridConfig, ParallelConfig
+from demoformer.config.interchange import ExportConfig, ImportConfig
 from demoformer.config.policy import PolicyConfig
 from demoformer.config.ppo import PPOConfig
 from demoformer.config.stages import (
@@ -60,6 +61,10 @@ class Config(Section):
     """Where parallel units run."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """Learned PPO experts."""
+    imports: ImportConfig = field(default_factory=ImportConfig)
+    """Importing a user's own demonstrations."""
+    export: ExportConfig = field(default_factory=ExportConfig)
+    """Exporting a dataset to other formats (Minari)."""
 
     def override(self, changes: dict[str, Any]) -> Config:
         """A copy with dotted ``changes`` (``{"pretrain.steps": 8}``) applied, type-checked."""
@@ -68,7 +73,8 @@ class Config(Section):
 
 __all__ = [
     "ACTIVATIONS", "ARCHS", "ARM_INITS", "BACKENDS", "DEMO_SELECTS", "EXPERT_KINDS", "METHODS",
-    "STARTS", "AdaptConfig", "CollectConfig", "Config", "EvalConfig", "GridConfig",
+    "STARTS", "AdaptConfig", "CollectConfig", "Config", "EvalConfig", "ExportConfig", "GridConfig",
+    "ImportConfig",
     "ParallelConfig", "PolicyConfig", "PPOConfig", "PretrainConfig", "ReptileConfig", "Section",
     "ValidationConfig",
 ]  # fmt: skip

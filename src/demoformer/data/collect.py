@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from demoformer.config import CollectConfig
 from demoformer.data.index import write_index
-from demoformer.data.sources import ExpertSource, expert_source
+from demoformer.data.sources import ExpertSource, check_same_origin, expert_source
 from demoformer.data.store import TASK_SUFFIX, Demo, read_task_file, task_file, write_task_file
 from demoformer.envs.factory import make_env
 from demoformer.envs.seeds import SEED_STRIDE, demo_seed
@@ -100,15 +100,10 @@ def _load_progress(
     path = task_file(out, task)
     if path.exists():
         demos, attrs = read_task_file(path)
+        check_same_origin(path, attrs, source.attrs(task))
         if attrs.get("collection_seed") != collection_seed:
             found = attrs.get("collection_seed")
             raise UserError(f"{path}: collected with --seed {found}, not {collection_seed}")
-        expected = source.attrs(task)
-        found = (attrs.get("expert_kind", "scripted"), attrs.get("expert_id"))
-        if found != (expected["expert_kind"], expected.get("expert_id")):
-            raise UserError(
-                f"{path}: collected with another expert ({attrs.get('expert')}); use another --out"
-            )
         progress.demos = demos
         progress.next_index = int(attrs["next_index"])
         progress.failures = int(attrs["failures"])

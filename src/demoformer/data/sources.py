@@ -27,6 +27,17 @@ class ExpertSource:
         return dict(expert_kind="ppo", **self.identity[task])
 
 
+def check_same_origin(path: Path, attrs: dict, expected: dict) -> None:
+    """Refuse to top up the task file at ``path`` (its ``attrs``) with demonstrations of another
+    origin than ``expected`` (the attributes a new writer would record): expert kind and id."""
+    found = (attrs.get("expert_kind", "scripted"), attrs.get("expert_id"))
+    if found != (expected["expert_kind"], expected.get("expert_id")):
+        origin = attrs.get("expert")
+        raise UserError(
+            f"{path}: holds demonstrations of another origin ({origin}); use another --out"
+        )
+
+
 def ppo_source(
     tasks: list[str], experts_dir: Path, min_success: float
 ) -> tuple[ExpertSource, dict[str, float]]:

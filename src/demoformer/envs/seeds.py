@@ -7,7 +7,9 @@ stages never overlap (no leakage between demonstrations and evaluation).
 * PPO experts (``demoformer expert train``): training variations from
   ``EXPERT_TRAIN_SEED_BASE + seed * SEED_STRIDE``, and two fixed sets, for picking the best
   checkpoint (``EXPERT_SELECT_SEED_BASE + i``) and for its reported success
-  (``EXPERT_REPORT_SEED_BASE + i``), never seen by the imitation learner.
+  (``EXPERT_REPORT_SEED_BASE + i``), never seen by the imitation learner;
+* imported demonstrations (``demoformer import``) without seeds of their own:
+  ``IMPORTED_SEED_BASE + index``, labels only (their variation is unknown).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ EVAL_SEED_BASE = 1_000_000_000
 EXPERT_TRAIN_SEED_BASE = 2_000_000_000
 EXPERT_SELECT_SEED_BASE = 3_000_000_000
 EXPERT_REPORT_SEED_BASE = 3_500_000_000
+IMPORTED_SEED_BASE = 4_000_000_000
+SEED_LIMIT = 2**32
 
 
 def demo_seed(collection_seed: int, index: int) -> int:
@@ -43,3 +47,13 @@ def expert_selection_seeds(episodes: int) -> list[int]:
 def expert_report_seeds(episodes: int) -> list[int]:
     """The fixed variations of a PPO expert's reported success (disjoint from selection's)."""
     return [EXPERT_REPORT_SEED_BASE + i for i in range(episodes)]
+
+
+def imported_seed(index: int) -> int:
+    """The seed recorded for imported demonstration ``index`` when its source gives none."""
+    return IMPORTED_SEED_BASE + index
+
+
+def is_eval_seed(seed: int) -> bool:
+    """Whether ``seed`` lies in the evaluation range (a demonstration may never have one)."""
+    return EVAL_SEED_BASE <= seed < EVAL_SEED_BASE + 1000 * SEED_STRIDE
