@@ -89,6 +89,16 @@ def test_expert_rollout_succeeds_and_records_seeds(demos) -> None:
     assert [r["demo_seed"] for r in records] == expected
 
 
+def test_failed_episodes_record_the_phase_they_stopped_in(demos) -> None:
+    """A policy that never moves fails at reaching; the expert's episodes are successes."""
+    seeds = [eval_seed(0, i) for i in range(2)]
+    still = rollout(CountingPolicy(), TASK, demos, seeds, max_steps=5)
+    assert {r["phase"] for r in still} <= {"reach", "grasp", "place"}
+    assert all(not r["success"] for r in still)
+    expert = rollout(ExpertPolicy(TASK), TASK, demos, seeds)
+    assert [r["phase"] == "success" for r in expert] == [r["success"] for r in expert]
+
+
 def test_finished_episodes_leave_the_batch(demos) -> None:
     policy = CountingPolicy(ExpertPolicy(TASK))
     records = rollout(policy, TASK, demos, [eval_seed(0, i) for i in range(3)])
@@ -141,7 +151,12 @@ def test_workers_give_identical_results(run_dir, tmp_path) -> None:
         "success",
         "return",
         "length",
+        "phase",
+        "max_lift",
+        "closest_to_target",
     }
+    assert sum(written["phases"].values()) == written["episodes"]
+    assert written["phases"]["success"] == round(written["success_rate"] * written["episodes"])
     assert written["per_episode"] == one["per_episode"] and written["run"] == str(run_dir)
     assert "success rate" in format_table(one)
 

@@ -24,6 +24,7 @@ from demoformer.data.store import Demo
 from demoformer.envs.seeds import eval_seed
 from demoformer.errors import UserError
 from demoformer.evaluation.finetuned import load_run
+from demoformer.evaluation.phases import phase_counts
 from demoformer.evaluation.rollout import check_rollout_args
 from demoformer.evaluation.video import VIDEO_PATTERN, render_episodes
 from demoformer.evaluation.workers import run_batches, torch_threads
@@ -109,10 +110,12 @@ def evaluate(
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         if video:
+            pattern = Path(VIDEO_PATTERN).with_suffix(f".{config.video_format}").name
             with torch_threads(1):
-                render_episodes(policy, task, demos, seeds[:video], out / "videos" / VIDEO_PATTERN,
+                render_episodes(policy, task, demos, seeds[:video], out / "videos" / pattern,
+                                size=config.video_size, stride=config.video_stride,
                                 **options)  # fmt: skip
-            result["videos"] = [f"videos/{VIDEO_PATTERN.format(i)}" for i in range(video)]
+            result["videos"] = [f"videos/{pattern.format(i)}" for i in range(video)]
         write_json(out / RESULT_FILE, result)
     return result
 
@@ -129,6 +132,7 @@ def summarize(records: Sequence[dict], task: str, **fields: Any) -> dict:
         "success_ci95": [low, high],
         "mean_return": float(np.mean([r["return"] for r in records])) if n else 0.0,
         "mean_length": float(np.mean([r["length"] for r in records])) if n else 0.0,
+        "phases": phase_counts(r["phase"] for r in records),
         **fields,
         "per_episode": [{"episode": i, **r} for i, r in enumerate(records)],
     }
@@ -143,6 +147,7 @@ def format_table(result: dict) -> str:
         ("success rate", f"{result['success_rate']:.1%}  (95% CI {low:.1%} - {high:.1%})"),
         ("mean return", f"{result['mean_return']:.1f}"),
         ("mean length", f"{result['mean_length']:.1f} / {result['max_steps']} steps"),
+        ("outcomes", ", ".join(f"{p} {n}" for p, n in result["phases"].items())),
         ("demo select", result["demo_select"]),
         ("seed", str(result["seed"])),
     ]

@@ -12,9 +12,10 @@ import numpy as np
 
 from demoformer.config import DEMO_SELECTS
 from demoformer.data.store import Demo
-from demoformer.envs.catalog import ACTION_DIM, MAX_EPISODE_STEPS
+from demoformer.envs.catalog import ACTION_DIM, CATEGORY_OF, MAX_EPISODE_STEPS
 from demoformer.envs.factory import make_envs, reset_to_seed
 from demoformer.errors import UserError
+from demoformer.evaluation.phases import OBJECT_Z, PhaseTracker
 
 
 def choose_demo(seed: int, num_demos: int, rng_seed: int = 0) -> int:
@@ -36,7 +37,8 @@ def rollout(
     on_done: Callable[[int], None] | None = None,
     stats: dict[str, float] | None = None,
 ) -> list[dict]:
-    """Run one episode per seed as one batch; per-episode return, length, success and seeds.
+    """Run one episode per seed as one batch; per-episode return, length, success, seeds and
+    the phase a failure ended in (``phases.PhaseTracker``).
 
     ``envs`` (one per seed) replaces the default fresh environments; ``on_step(i, env)`` is called
     after the reset and after every step of episode ``i``; ``on_done(n)`` when ``n`` episodes end;
@@ -53,6 +55,7 @@ def rollout(
         on_step(i, env)
     n = len(seeds)
     returns, lengths, success = np.zeros(n), np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+    phases = [PhaseTracker(start_z=float(o[OBJECT_Z])) for o in obs]
     timing = dict.fromkeys(("policy_s", "env_s", "policy_calls", "env_steps"), 0.0)
     policy.reset(row_demos, len(row_demos))
     live = list(range(n))
@@ -69,6 +72,7 @@ def rollout(
             returns[i] += float(reward)
             lengths[i] += 1
             success[i] |= bool(info["success"])
+            phases[i].update(o, info)
             if on_step:
                 on_step(i, envs[i])
             ended = terminated or truncated or lengths[i] >= max_steps
@@ -86,9 +90,11 @@ def rollout(
                 policy.select([j * rows + r for j in keep for r in range(rows)])
     if stats is not None:
         add_stats(stats, timing)
+    lifts = CATEGORY_OF.get(task) == "pick-place"
     return [
         {"seed": int(s), "demo_seed": int(demos[c].seed) if rows == 1 else None,
-         "success": bool(success[i]), "return": float(returns[i]), "length": int(lengths[i])}
+         "success": bool(success[i]), "return": float(returns[i]), "length": int(lengths[i]),
+         **phases[i].record(lifts)}
         for i, (s, c) in enumerate(zip(seeds, chosen, strict=True))
     ]  # fmt: skip
 
