@@ -4,7 +4,7 @@ meta-trained with Reptile on Meta-World."""
 from __future__ import annotations
 
 __version__ = "0.1.0"
-__all__ = ["metaworld_agent", "evaluate", "__version__"]
+__all__ = ["FewShotPolicy", "metaworld_agent", "evaluate", "__version__"]
 
 
 def __getattr__(name: str):
@@ -13,6 +13,10 @@ def __getattr__(name: str):
         from demoformer.evaluation.agent import metaworld_agent
 
         return metaworld_agent
+    if name == "FewShotPolicy":
+        from demoformer.training.fewshot import FewShotPolicy
+
+        return FewShotPolicy
     if name == "evaluate":
         from demoformer.evaluation.evaluate import evaluate
 

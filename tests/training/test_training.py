@@ -275,7 +275,7 @@ def test_finetune_reads_only_its_k_demonstrations(small_data, tmp_path, monkeypa
         seen.extend((d.task, d.seed) for d in demos)
         return original(policy, demos, rng, **options)
 
-    monkeypatch.setattr("demoformer.training.finetune.adapt", spy)
+    monkeypatch.setattr("demoformer.training.fewshot.adapt", spy)
     ft = finetune(
         finetune_config(
             small_data, tmp_path / "ft", task="pick-place-v3", num_demos=2, run=str(pre), steps=5

@@ -108,7 +108,7 @@ def _read_demo(group: h5py.Group, task: str) -> Demo:
 def _decode_attr(value):
     if isinstance(value, bytes):
         value = value.decode()
-    if isinstance(value, str) and value[:1] in "[{":
+    if isinstance(value, str) and value[:1] in ("[", "{"):
         return json.loads(value)
     if isinstance(value, np.generic):
         return value.item()

@@ -30,7 +30,8 @@ from demoformer.config import EvalConfig
 from demoformer.data.store import Demo
 from demoformer.envs.catalog import ACTION_DIM
 from demoformer.errors import UserError
-from demoformer.evaluation.finetuned import load_run
+from demoformer.evaluation.finetuned import load_finetuned
+from demoformer.training.fewshot import FewShotPolicy
 
 
 @dataclass
@@ -108,16 +109,16 @@ def metaworld_agent(
     seed: int = 0,
     device: str | None = None,
 ) -> MetaWorldAgent:
-    """An agent for ``metaworld.evaluation.evaluation`` from a fine-tuned run folder (its policy
-    and demonstrations, loaded on ``device``: the ``eval`` section's by default) or from a
-    policy object with ``demos``."""
+    """An agent for ``metaworld.evaluation.evaluation`` from a fine-tuned run folder or a
+    ``FewShotPolicy`` (its policy and demonstrations; a folder is loaded on ``device``, the
+    ``eval`` section's by default), or from a policy module with ``demos``."""
+    policy = policy_or_run_dir
     if isinstance(policy_or_run_dir, str | os.PathLike):
-        policy, _, run_demos = load_run(policy_or_run_dir, device or EvalConfig().device)
-        demos = run_demos if demos is None else demos
-    else:
-        policy = policy_or_run_dir
-        if demos is None:
-            raise UserError("a policy object needs the demonstrations to condition it on")
+        policy = load_finetuned(policy_or_run_dir, device or EvalConfig().device)
+    if isinstance(policy, FewShotPolicy):
+        policy, demos = policy.module, policy.demos if demos is None else demos
+    if demos is None:
+        raise UserError("a policy object needs the demonstrations to condition it on")
     return MetaWorldAgent(policy, demos, demo_index, seed)
 
 
