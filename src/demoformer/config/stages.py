@@ -4,6 +4,7 @@ validation parts), fine-tuning (adaptation) and evaluation."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 from demoformer.config.base import DemoSelect, ExpertKind, Method, Section, Start, _at_least
 from demoformer.errors import UserError
@@ -166,6 +167,12 @@ class EvalConfig(Section):
     """Episodes run as one batch (fixed by episode index: results never depend on workers)."""
     video: int = 0
     """Render the first V episodes beside their demonstrations."""
+    video_format: Literal["mp4", "gif"] = "mp4"
+    """mp4: every frame, H.264; gif: a small looping GIF of every video_stride-th frame."""
+    video_size: int = 128
+    """Video frames are SIZE x SIZE pixels per view (software rendering costs grow with it)."""
+    video_stride: int = 1
+    """Keep every N-th frame (GIF only)."""
     demo_select: DemoSelect = "seed"
     """seed: one of the K demonstrations per episode; all: average the actions over K."""
     max_steps: int = 250
@@ -178,7 +185,7 @@ class EvalConfig(Section):
     """cpu, cuda or auto (CUDA when available)."""
 
     def check(self) -> None:
-        _at_least(self, 1, "episodes", "workers", "batch_size", "max_steps")
+        _at_least(self, 1, "episodes", "workers", "batch_size", "max_steps", "video_stride")
         _at_least(self, 0, "video", "seed")
         if self.max_steps > 500:
             raise UserError(f"max_steps must be in [1, 500], got {self.max_steps}")

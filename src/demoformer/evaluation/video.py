@@ -1,5 +1,5 @@
-"""MP4 videos of evaluation episodes, each beside the demonstration that conditioned it
-(rendering set up by ``demoformer.envs.rendering``)."""
+"""Videos of evaluation episodes, each beside the demonstration that conditioned it (rendering
+set up by ``demoformer.envs.rendering``): H.264 MP4, or a small looping GIF for a README."""
 
 from __future__ import annotations
 
@@ -49,6 +49,23 @@ def write_mp4(path: Path, frames: Sequence[np.ndarray], fps: int = DEFAULT_FPS) 
                 writer.append_data(frame)
 
 
+def write_gif(path: Path, frames: Sequence[np.ndarray], fps: int = DEFAULT_FPS, stride: int = 1):
+    """Write every ``stride``-th of RGB ``frames`` (and the last) as a looping GIF, atomically."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    kept = list(frames[::stride]) + ([frames[-1]] if (len(frames) - 1) % stride else [])
+    with atomic_path(path, keep_suffix=True) as tmp:
+        imageio.mimsave(tmp, kept, duration=1000 * stride / fps, loop=0)
+
+
+def write_video(path: Path, frames: Sequence[np.ndarray], fps: int = DEFAULT_FPS, stride: int = 1):
+    """A GIF (``write_gif``) if ``path`` ends in ``.gif``, else an MP4 of every frame."""
+    if Path(path).suffix == ".gif":
+        write_gif(path, frames, fps, stride)
+    else:
+        write_mp4(path, frames, fps)
+
+
 def render_episodes(
     policy,
     task: str,
@@ -58,6 +75,7 @@ def render_episodes(
     size: int = 128,
     fps: int = DEFAULT_FPS,
     camera: str = DEFAULT_CAMERA,
+    stride: int = 1,
     *,
     demo_select: str,
     max_steps: int,
@@ -65,7 +83,8 @@ def render_episodes(
     rng_seed: int,
 ) -> list[Path]:
     """Run the episodes of ``seeds`` as one batch and write video ``i`` to
-    ``str(path_pattern).format(i)``: the episode (left) beside its demonstration (right)."""
+    ``str(path_pattern).format(i)`` (``write_video``: MP4, or GIF keeping every ``stride``-th
+    frame): the episode (left) beside its demonstration (right)."""
     envs = [setup_rendering(env, size, camera) for env in make_envs(task, len(seeds) + 1)]
     demo_env, envs = envs[0], envs[1:]
     frames: list[list[np.ndarray]] = [[] for _ in seeds]
@@ -77,7 +96,7 @@ def render_episodes(
         for i, seed in enumerate(seeds):
             demo = demos[choose_demo(seed, len(demos), rng_seed)]
             path = Path(str(path_pattern).format(i))
-            write_mp4(path, side_by_side(frames[i], replay_frames(demo_env, demo)), fps)
+            write_video(path, side_by_side(frames[i], replay_frames(demo_env, demo)), fps, stride)
             paths.append(path)
     finally:
         for env in (demo_env, *envs):

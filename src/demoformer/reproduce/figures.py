@@ -1,9 +1,10 @@
-"""The report's figures (the paper's Figures 1 and 2) and the PPO experts' learning curves, as
-PNG files; matplotlib only (no display needed)."""
+"""The report's figures (the paper's Figures 1 and 2, the pre-training runs' validation curves)
+and the PPO experts' learning curves, as PNG files; matplotlib only (no display needed)."""
 
 from __future__ import annotations
 
 import io
+import json
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -79,3 +80,44 @@ def figure2(rows: list[dict[str, Any]], path: str | Path) -> None:
     """Figure 2: the transformer under each initialisation, success against K, per setting."""
     arms = [(init, "transformer", label) for init, label in INIT_LABELS.items()]
     _plot(rows, path, arms, "Figure 2: transformer by initialisation, mean ± std over seeds")
+
+
+def validation_curves(directory: str | Path) -> dict[tuple[str, str], dict[int, list]]:
+    """Per (setting, arm) and seed, the (step, validation L_bc) points that the pre-training
+    runs of a results folder logged (``pretrain/SETTING/ARM/seedN/metrics.jsonl``)."""
+    curves: dict[tuple[str, str], dict[int, list]] = defaultdict(dict)
+    for log in sorted(Path(directory).glob("pretrain/*/*/seed*/metrics.jsonl")):
+        run = log.parent
+        points = []
+        for line in log.read_text(encoding="utf-8").splitlines():
+            record = json.loads(line) if line.strip() else {}
+            if "val_loss" in record:
+                points.append((record["step"], record["val_loss"]))
+        if points:
+            seed = int(run.name.removeprefix("seed"))
+            curves[run.parent.parent.name, run.parent.name][seed] = points
+    return dict(curves)
+
+
+def learning_curves(directory: str | Path, path: str | Path) -> bool:
+    """Validation L_bc (summed over the validation tasks) against pre-training steps, one
+    panel per setting and one colour per arm (a line per seed); False if no run logged any."""
+    curves = validation_curves(directory)
+    if not curves:
+        return False
+    settings = list(dict.fromkeys(setting for setting, _ in curves))
+    arms = list(dict.fromkeys(arm for _, arm in curves))
+    fig = Figure(figsize=(max(4 * len(settings), 6), 3.4), dpi=100, layout="constrained")
+    axes = fig.subplots(1, len(settings), squeeze=False)[0]
+    for ax, setting in zip(axes, settings):
+        for i, arm in enumerate(arms):
+            for j, (_, points) in enumerate(sorted(curves.get((setting, arm), {}).items())):
+                x, y = zip(*points)
+                ax.plot(x, y, color=f"C{i}", marker="o", ms=3, label=arm if j == 0 else None)
+        ax.set(title=SETTING_TITLES.get(setting, setting), xlabel="Pre-training steps")
+        ax.set(ylabel="Validation L_bc (sum over tasks)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle("Validation loss during pre-training (after fine-tuning on each validation task)")
+    _save(fig, path)
+    return True

@@ -12,7 +12,7 @@ from typing import Any
 
 from demoformer.errors import UserError
 from demoformer.io.atomic import write_bytes_atomic
-from demoformer.reproduce.figures import figure1, figure2
+from demoformer.reproduce.figures import figure1, figure2, learning_curves
 from demoformer.reproduce.results import (
     ARCH_LABELS,
     CELL,
@@ -45,11 +45,14 @@ REPORT_TEMPLATE = """\
 
 ![Figure 2](figure2.png)
 
-{tables}
+{curves}{tables}
 ## What it shows
 
 {findings}
 """
+
+
+CURVES = "![Validation loss during pre-training](learning_curves.png)\n\n"
 
 
 def _pct(value: float) -> str:
@@ -151,12 +154,15 @@ def _run_section(directory: Path) -> str:
 
 
 def write_report(directory: str | Path) -> Path:
-    """Write figure1.png, figure2.png and REPORT.md into ``directory``; return REPORT.md's path."""
+    """Write figure1.png, figure2.png, learning_curves.png (when pre-training runs logged
+    validation losses) and REPORT.md into ``directory``; return REPORT.md's path."""
     directory = Path(directory)
     rows, run = load_results(directory), _run_section(directory)
-    text = REPORT_TEMPLATE.format(run=run, tables=markdown_tables(rows), findings=findings(rows))
     figure1(rows, directory / "figure1.png")
     figure2(rows, directory / "figure2.png")
+    curves = CURVES if learning_curves(directory, directory / "learning_curves.png") else ""
+    text = REPORT_TEMPLATE.format(run=run, curves=curves, tables=markdown_tables(rows),
+                                  findings=findings(rows))  # fmt: skip
     path = directory / "REPORT.md"
     write_bytes_atomic(path, text.encode("utf-8"))
     return path
