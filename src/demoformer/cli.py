@@ -175,9 +175,7 @@ def cmd_import(p: argparse.ArgumentParser) -> None:
     def run(args) -> None:
         from demoformer.data.imports import import_demos
 
-        config = _config(args).imports
-        added = import_demos(args.src, args.out, config)
-        print(f"imported {added} demonstrations of {config.task} into {args.out}")
+        print(f"imported {import_demos(args.src, args.out, _config(args).imports)} demonstrations")
 
     p.set_defaults(handler=run)
 
@@ -192,10 +190,7 @@ def cmd_export(p: argparse.ArgumentParser) -> None:
     def run(args) -> None:
         from demoformer.data.minari_io import export_minari
 
-        ids = export_minari(args.data, args.out, _config(args).export)
-        print(
-            f"wrote {', '.join(ids)} under {args.out} (load with MINARI_DATASETS_PATH={args.out})"
-        )
+        print("wrote", *export_minari(args.data, args.out, _config(args).export), f"to {args.out}")
 
     p.set_defaults(handler=run)
 
