@@ -11,9 +11,10 @@ import pytest
 import torch
 
 from demoformer.cli import main
+from demoformer.envs.catalog import Setting
 from demoformer.io.tensors import load_tensors
 from demoformer.reproduce.grid import run_cell, run_pretrain
-from demoformer.reproduce.profiles import Plan, build_config
+from demoformer.reproduce.profiles import build_config
 
 SETTING, TASK, K, SEED = "reach-to-pick-place", "pick-place-v3", 2, 0
 TRAIN = ("reach-v3", "button-press-v3")
@@ -72,7 +73,7 @@ def test_stage_commands_build_the_quick_profiles_units(small_data, tmp_path, one
 
     grid_out = tmp_path / "grid"
     config = build_config("quick", SHORT, {"grid.train_tasks": len(TRAIN)})
-    plan = Plan(SETTING, TRAIN, ("button-press-wall-v3", "door-unlock-v3"), (TASK,))
+    plan = Setting(SETTING, TRAIN, ("button-press-wall-v3", "door-unlock-v3"), (TASK,))
     grid_pre = run_pretrain(config, data, str(grid_out), plan, "reptile", "transformer", SEED)
     row = run_cell(config, data, str(grid_out), SETTING, "reptile", "transformer", K, SEED, TASK)
 

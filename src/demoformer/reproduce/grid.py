@@ -16,10 +16,11 @@ import torch
 from demoformer.backends import Unit
 from demoformer.config import Config
 from demoformer.config.args import override
+from demoformer.envs.catalog import Setting
 from demoformer.evaluation.evaluate import RESULT_FILE, evaluate
 from demoformer.io.atomic import read_json
 from demoformer.policies.checkpoint import MODEL_FILE
-from demoformer.reproduce.profiles import Plan, plan
+from demoformer.reproduce.profiles import plan
 from demoformer.training.finetune import finetune
 from demoformer.training.pretrain import train
 
@@ -43,13 +44,13 @@ def cell_dir(out: Path, setting: str, init: str, arch: str, k: int, seed: int, t
 
 
 def pretrain_config(
-    config: Config, data: str, out: str, p: Plan, method: str, arch: str, seed: int
+    config: Config, data: str, out: str, p: Setting, method: str, arch: str, seed: int
 ) -> Config:
-    """The configuration of one pre-training unit."""
-    run = pretrain_dir(Path(out), p.setting, method, arch, seed)
+    """The configuration of one pre-training unit on the (trimmed) setting ``p``."""
+    run = pretrain_dir(Path(out), p.name, method, arch, seed)
     return override(config, {
         "pretrain.method": method, "policy.arch": arch, "pretrain.data": data,
-        "pretrain.setting": p.setting, "pretrain.out": str(run), "pretrain.seed": seed,
+        "pretrain.setting": p.name, "pretrain.out": str(run), "pretrain.seed": seed,
         "pretrain.tasks": ",".join(p.train) if config.grid.train_tasks else "",
         "pretrain.resume": True,
     })  # fmt: skip
@@ -103,12 +104,12 @@ def grid(config: Config, data: str, out: str) -> list[Unit]:
             for init, arch in config.grid.arm_list():
                 method, after = ARM_METHODS[init], None
                 if method:
-                    after = str(pretrain_dir(Path(""), p.setting, method, arch, seed))
+                    after = str(pretrain_dir(Path(""), p.name, method, arch, seed))
                     args = (config, data, out, p, method, arch, seed)
                     units.setdefault(after, Unit(after, run_pretrain, args))
                 for k in map(int, config.grid.values("ks")):
                     for task in p.test:
-                        key = str(cell_dir(Path(""), p.setting, init, arch, k, seed, task))
-                        args = (config, data, out, p.setting, init, arch, k, seed, task)
+                        key = str(cell_dir(Path(""), p.name, init, arch, k, seed, task))
+                        args = (config, data, out, p.name, init, arch, k, seed, task)
                         units[key] = Unit(key, run_cell, args, after)
     return list(units.values())

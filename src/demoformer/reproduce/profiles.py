@@ -3,12 +3,12 @@ defaults are the quick profile), and the task lists each setting of the grid use
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
 from typing import Any
 
 from demoformer.config import Config
 from demoformer.config.args import override
-from demoformer.envs.catalog import get_setting
+from demoformer.envs.catalog import Setting, get_setting
 from demoformer.errors import UserError
 from demoformer.policies.presets import preset_overrides
 
@@ -62,21 +62,12 @@ def build_config(profile: str = "quick", *layers: dict[str, Any]) -> Config:
     return config
 
 
-@dataclass(frozen=True)
-class Plan:
-    """Task lists of one setting as the grid trims them."""
-
-    setting: str
-    train: tuple[str, ...]
-    validation: tuple[str, ...]
-    test: tuple[str, ...]
-
-
-def plan(config: Config) -> list[Plan]:
-    """Per setting: the train, validation and test tasks this reproduction uses."""
+def plan(config: Config) -> list[Setting]:
+    """The grid's settings, their train and test lists trimmed to ``grid.train_tasks`` and
+    ``grid.test_tasks`` (0: all)."""
     grid, plans = config.grid, []
     for name in grid.values("settings"):
         s = get_setting(name)
         train, test = s.train[: grid.train_tasks or None], s.test[: grid.test_tasks or None]
-        plans.append(Plan(name, train, s.validation, test))
+        plans.append(dataclasses.replace(s, train=train, test=test))
     return plans
