@@ -121,18 +121,26 @@ def export_minari(data_dir: Path | str, out: Path | str, config: ExportConfig) -
            for t, (_, a) in files.items()}  # fmt: skip
     if taken := [i for i in ids.values() if (out / i).exists()]:
         raise UserError(f"{out}: already holds the Minari dataset {taken[0]}; use another --out")
+    created = not out.exists()
     check_output_dir(out)
-    with tempfile.TemporaryDirectory(dir=out, prefix=".export-") as tmp, datasets_root(Path(tmp)):
-        for task, (demos, attrs) in files.items():
-            _write_dataset(ids[task], task, demos, attrs)
-        for path in sorted(Path(tmp).rglob(NAMESPACE_FILE)):
-            target = out / path.relative_to(tmp)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            if not target.exists():
-                shutil.copy2(path, target)
-        for ident in ids.values():
-            (out / ident).parent.mkdir(parents=True, exist_ok=True)
-            os.replace(Path(tmp) / ident, out / ident)
+    try:
+        with tempfile.TemporaryDirectory(dir=out, prefix=".export-") as name:
+            tmp = Path(name).resolve()
+            with datasets_root(tmp):
+                for task, (demos, attrs) in files.items():
+                    _write_dataset(ids[task], task, demos, attrs)
+            for path in sorted(tmp.rglob(NAMESPACE_FILE)):
+                target = out / path.relative_to(tmp)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                if not target.exists():
+                    shutil.copy2(path, target)
+            for ident in ids.values():
+                (out / ident).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(tmp / ident, out / ident)
+    except BaseException:
+        if created and not any(out.iterdir()):
+            out.rmdir()
+        raise
     return list(ids.values())
 
 

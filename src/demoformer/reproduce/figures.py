@@ -118,6 +118,6 @@ def learning_curves(directory: str | Path, path: str | Path) -> bool:
         ax.set(ylabel="Validation L_bc (sum over tasks)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
-    fig.suptitle("Validation loss during pre-training (after fine-tuning on each validation task)")
+    fig.suptitle("Validation L_bc during pre-training")
     _save(fig, path)
     return True
