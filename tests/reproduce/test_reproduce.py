@@ -55,15 +55,18 @@ def test_smoke_writes_results_and_report(local_run):
     out, _ = local_run
     rows = _rows(out)
     cells = [u for u in grid(build_config("smoke"), "d", "o") if "cells" in u.key]
-    assert len(rows) == len(cells) == 5 * 2  # five arms x two values of K, one seed, one task
+    assert len(rows) == len(cells) == 6 * 2  # six arms x two values of K, one seed, one task
     assert tuple(rows[0]) == tuple(RESULT_COLUMNS)
     assert {r["init"] for r in rows} == {"random", "multitask", "multitask-noft", "reptile"}
+    assert {r["arch"] for r in rows} == {"transformer", "lstm", "mlp"}
     for r in rows:
         assert 0.0 <= float(r["ci_low"]) <= float(r["success_rate"]) <= float(r["ci_high"]) <= 1
         assert r["episodes"] == "2" and r["task"] == "pick-place-v3"
     for name in ("REPORT.md", "figure1.png", "figure2.png", "reproduce.json"):
         assert (out / name).stat().st_size > 0
-    assert "demoformer" in (out / "REPORT.md").read_text()
+    report = (out / "REPORT.md").read_text()
+    assert "demoformer" in report and "Paired differences" in report
+    assert "Where episodes end" in report
 
 
 @pytest.mark.sim

@@ -16,9 +16,10 @@ class GridConfig(Section):
     """Transfer settings (also ml10, ml45)."""
     arms: str = (
         "random:transformer,multitask:transformer,multitask-noft:transformer,"
-        "reptile:transformer,reptile:lstm"
+        "reptile:transformer,reptile:lstm,random:mlp"
     )
-    """INIT:ARCH pairs; INIT is random, multitask, multitask-noft (no fine-tuning) or reptile."""
+    """INIT:ARCH pairs; INIT is random, multitask, multitask-noft (no fine-tuning) or reptile;
+    ARCH is transformer, lstm or mlp (random:mlp is per-task behaviour cloning from scratch)."""
     ks: str = "1,5,10"
     """Numbers of demonstrations K to fine-tune on."""
     seeds: str = "0,1"

@@ -77,8 +77,10 @@ def figure1(rows: list[dict[str, Any]], path: str | Path) -> None:
 
 
 def figure2(rows: list[dict[str, Any]], path: str | Path) -> None:
-    """Figure 2: the transformer under each initialisation, success against K, per setting."""
+    """Figure 2: the transformer under each initialisation, and behaviour cloning from scratch,
+    success against K, per setting."""
     arms = [(init, "transformer", label) for init, label in INIT_LABELS.items()]
+    arms.append(("random", "mlp", "Behaviour cloning (MLP, from scratch)"))
     _plot(rows, path, arms, "Figure 2: transformer by initialisation, mean ± std over seeds")
 
 

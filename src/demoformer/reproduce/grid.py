@@ -21,6 +21,7 @@ from demoformer.evaluation.evaluate import RESULT_FILE, evaluate
 from demoformer.io.atomic import read_json
 from demoformer.policies.checkpoint import MODEL_FILE
 from demoformer.reproduce.profiles import plan
+from demoformer.reproduce.results import cell_dir, pretrain_dir
 from demoformer.training.finetune import finetune
 from demoformer.training.pretrain import train
 
@@ -31,16 +32,6 @@ ARM_METHODS: dict[str, str | None] = {
     "reptile": "reptile",
 }
 """The pre-training each arm's initialisation comes from (random init has none)."""
-
-
-def pretrain_dir(out: Path, setting: str, method: str, arch: str, seed: int) -> Path:
-    """Run folder of one pre-training."""
-    return out / "pretrain" / setting / f"{method}-{arch}" / f"seed{seed}"
-
-
-def cell_dir(out: Path, setting: str, init: str, arch: str, k: int, seed: int, task: str) -> Path:
-    """Run folder of one fine-tune-and-evaluate cell."""
-    return out / "cells" / setting / f"{init}-{arch}" / f"k{k}" / f"seed{seed}" / task
 
 
 def pretrain_config(

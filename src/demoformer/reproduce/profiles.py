@@ -36,6 +36,9 @@ PROFILES: dict[str, dict[str, Any]] = {
         "parallel.workers": 2,
     },
     "quick": {},
+    "cpu": {
+        "grid.test_tasks": 0, "eval.episodes": 50, "eval.max_steps": 500,
+    },
     "paper": {
         "grid.ks": "1,5,10,15,20", "grid.seeds": "0,1,2,3", "grid.test_tasks": 0,
         "collect.num_demos": 5000, "eval.episodes": 100, "eval.max_steps": 500,

@@ -12,6 +12,7 @@ from typing import Any
 
 from demoformer.errors import UserError
 from demoformer.io.atomic import write_bytes_atomic
+from demoformer.reproduce.comparisons import failure_table, load_episodes, paired_table
 from demoformer.reproduce.figures import figure1, figure2, learning_curves
 from demoformer.reproduce.results import (
     ARCH_LABELS,
@@ -45,7 +46,7 @@ REPORT_TEMPLATE = """\
 
 ![Figure 2](figure2.png)
 
-{curves}{tables}
+{curves}{tables}{comparisons}
 ## What it shows
 
 {findings}
@@ -53,6 +54,32 @@ REPORT_TEMPLATE = """\
 
 
 CURVES = "![Validation loss during pre-training](learning_curves.png)\n\n"
+PAIRED = """
+## Paired differences of success (same tasks, seeds and evaluation episodes)
+
+A − B in percentage points over the episodes both arms ran; the interval is a 95% bootstrap
+over those paired episodes, and "A > B" is claimed only when it excludes zero.
+
+{table}
+"""
+FAILURES = """
+## Where episodes end (share of episodes, over seeds)
+
+A failed episode is counted in the first phase it never completed: *reach* (never near the
+object), *grasp* (never grasped it, by Meta-World's `grasp_success`), *lift* (pick-place tasks:
+the object never rose 3 cm), *place* (grasped, and lifted where needed, but never at the target).
+
+{table}
+"""
+
+
+def comparisons(directory: Path, rows: list[dict[str, Any]]) -> str:
+    """The paired-difference and failure-phase sections, from the cells' ``eval.json``."""
+    episodes = load_episodes(directory, rows)
+    paired, failures = paired_table(episodes), failure_table(episodes)
+    return (PAIRED.format(table=paired) if paired else "") + (
+        FAILURES.format(table=failures) if failures else ""
+    )
 
 
 def _pct(value: float) -> str:
@@ -162,6 +189,7 @@ def write_report(directory: str | Path) -> Path:
     figure2(rows, directory / "figure2.png")
     curves = CURVES if learning_curves(directory, directory / "learning_curves.png") else ""
     text = REPORT_TEMPLATE.format(run=run, curves=curves, tables=markdown_tables(rows),
+                                  comparisons=comparisons(directory, rows),
                                   findings=findings(rows))  # fmt: skip
     path = directory / "REPORT.md"
     write_bytes_atomic(path, text.encode("utf-8"))

@@ -34,11 +34,21 @@ INIT_LABELS = {
     "multitask": "Multi-Task",
     "multitask-noft": "Multi-Task, no fine-tuning",
 }
-ARCH_LABELS = {"transformer": "Transformer", "lstm": "LSTM"}
+ARCH_LABELS = {"transformer": "Transformer", "lstm": "LSTM", "mlp": "MLP"}
 ORDERS = {"setting": list(SETTING_TITLES), "init": list(INIT_LABELS), "arch": list(ARCH_LABELS)}
 CELL = ("setting", "init", "arch", "k")
 TASK_CELL = ("setting", "task", "init", "arch", "k")
 Arm = tuple[str, str, str]  # (init, arch, legend label)
+
+
+def pretrain_dir(out: Path, setting: str, method: str, arch: str, seed: int) -> Path:
+    """Run folder of one pre-training."""
+    return out / "pretrain" / setting / f"{method}-{arch}" / f"seed{seed}"
+
+
+def cell_dir(out: Path, setting: str, init: str, arch: str, k: int, seed: int, task: str) -> Path:
+    """Run folder of one fine-tune-and-evaluate cell."""
+    return out / "cells" / setting / f"{init}-{arch}" / f"k{k}" / f"seed{seed}" / task
 
 
 def load_results(directory: str | Path) -> list[dict[str, Any]]:
