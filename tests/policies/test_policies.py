@@ -275,3 +275,13 @@ def test_mlp_ignores_the_demonstration_and_clones_behaviour() -> None:
         optimizer.step()
         losses.append(loss.item())
     assert losses[-1] < 0.1 * losses[0]
+
+
+@pytest.mark.parametrize("arch", ARCHS)
+def test_relative_features_decode_as_teacher_forcing_and_vanish_at_the_target(arch: str) -> None:
+    policy = make_policy(arch, relative_features=True)
+    assert policy.config.input_dim == 39 + 9
+    assert_rollout_matches(policy, make_demos([6, 9]), [5, 8])
+    obs = torch.zeros(1, 39)
+    obs[0, 0:3] = obs[0, 4:7] = obs[0, 36:39] = torch.tensor([0.1, 0.6, 0.2])
+    assert torch.equal(policy.normalize_obs(obs)[0, 39:], torch.zeros(9))

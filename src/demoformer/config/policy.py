@@ -8,6 +8,9 @@ from dataclasses import dataclass
 from demoformer.config.base import Arch, Section, _at_least
 from demoformer.errors import UserError
 
+RELATIVE_FEATURES = 9
+"""Extra features of ``relative_features``: three 3-D difference vectors."""
+
 
 @dataclass
 class PolicyConfig(Section):
@@ -44,6 +47,14 @@ class PolicyConfig(Section):
     """MLP: width of each hidden layer."""
     mlp_layers: int = 2
     """MLP: hidden layers (ReLU)."""
+    relative_features: bool = False
+    """Append goal - hand, object - hand and goal - object (in units of 10 cm) to every
+    observation the policy reads. Off: it lowered validation success (README, levers)."""
+
+    @property
+    def input_dim(self) -> int:
+        """Size of the per-step observation features the networks read."""
+        return self.obs_dim + (RELATIVE_FEATURES if self.relative_features else 0)
 
     def check(self) -> None:
         positive = ("obs_dim", "action_dim", "d_model", "n_heads", "n_encoder_layers", "d_ff")

@@ -14,6 +14,10 @@ from demoformer.config import PolicyConfig
 from demoformer.data.pairs import pad
 from demoformer.errors import UserError
 
+HAND, OBJECT, GOAL = slice(0, 3), slice(4, 7), slice(36, 39)
+"""Where Meta-World's observation holds the hand, the (first) object and the goal positions."""
+RELATIVE_SCALE = 0.1
+"""Metres per unit of the relative features (zero stays zero: "at the target")."""
 STD_FLOOR = 1e-2
 """Smallest observation standard deviation used for normalisation (some dimensions are constant)."""
 
@@ -117,8 +121,14 @@ class DemoConditionedPolicy(nn.Module):
             self.obs_std.copy_(std.clamp(min=STD_FLOOR))
 
     def normalize_obs(self, x: Tensor) -> Tensor:
-        """Standardise raw observations [..., obs_dim] with the stored statistics."""
-        return (x - self.obs_mean) / self.obs_std
+        """Standardise raw observations [..., obs_dim] with the stored statistics (and append
+        the hand-relative vectors when ``relative_features``): [..., input_dim]."""
+        z = (x - self.obs_mean) / self.obs_std
+        if not self.config.relative_features:
+            return z
+        hand, obj, goal = x[..., HAND], x[..., OBJECT], x[..., GOAL]
+        relative = torch.cat([goal - hand, obj - hand, goal - obj], dim=-1) / RELATIVE_SCALE
+        return torch.cat([z, relative], dim=-1)
 
     def forward(
         self, demo_obs: Tensor, demo_actions: Tensor, demo_mask: Tensor, obs: Tensor, mask: Tensor

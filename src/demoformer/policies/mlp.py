@@ -16,7 +16,7 @@ class MLPPolicy(DemoConditionedPolicy):
     def __init__(self, config: PolicyConfig) -> None:
         super().__init__(config)
         layers: list[nn.Module] = []
-        width = config.obs_dim
+        width = config.input_dim
         for _ in range(config.mlp_layers):
             layers += [nn.Linear(width, config.mlp_hidden), nn.ReLU(), nn.Dropout(config.dropout)]
             width = config.mlp_hidden

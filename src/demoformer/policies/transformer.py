@@ -172,8 +172,8 @@ class TransformerPolicy(DemoConditionedPolicy):
     def __init__(self, config: PolicyConfig) -> None:
         super().__init__(config)
         d_model = config.d_model
-        self.demo_in = nn.Linear(config.obs_dim + config.action_dim, d_model)
-        self.obs_in = nn.Linear(config.obs_dim, d_model)
+        self.demo_in = nn.Linear(config.input_dim + config.action_dim, d_model)
+        self.obs_in = nn.Linear(config.input_dim, d_model)
         self.input_dropout = nn.Dropout(config.dropout)
         self.encoder = nn.ModuleList(EncoderBlock(config) for _ in range(config.n_encoder_layers))
         self.encoder_norm = nn.LayerNorm(d_model)
