@@ -12,7 +12,7 @@ from demoformer.errors import UserError
 Arch = Literal["transformer", "lstm", "mlp"]
 Method = Literal["reptile", "multitask", "single"]
 Start = Literal["pretrained", "random"]
-DemoSelect = Literal["seed", "all"]
+DemoSelect = Literal["seed", "all", "nearest"]
 ExpertKind = Literal["scripted", "ppo"]
 Backend = Literal["local", "ray"]
 Activation = Literal["tanh", "relu", "elu"]

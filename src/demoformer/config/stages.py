@@ -174,7 +174,9 @@ class EvalConfig(Section):
     video_stride: int = 1
     """Keep every N-th frame (GIF only)."""
     demo_select: DemoSelect = "seed"
-    """seed: one of the K demonstrations per episode; all: average the actions over K."""
+    """seed: one of the K demonstrations per episode (drawn by its seed); all: average the
+    actions over K; nearest: the demonstration whose first observation is closest to the
+    episode's (Euclidean, raw observation)."""
     max_steps: int = 250
     """Step limit per episode (Meta-World's own is 500)."""
     full_return: bool = False

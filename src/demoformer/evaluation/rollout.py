@@ -51,6 +51,9 @@ def rollout(
     row_demos = [demos[j] for c in chosen for j in (range(k) if rows > 1 else [c])]
     envs = list(envs) if envs is not None else make_envs(task, len(seeds))
     obs = np.stack([reset_to_seed(env, s) for env, s in zip(envs, seeds, strict=True)])
+    if demo_select == "nearest":
+        chosen = nearest_demos(demos, obs)
+        row_demos = [demos[c] for c in chosen]
     for i, env in enumerate(envs if on_step else ()):
         on_step(i, env)
     n = len(seeds)
@@ -97,6 +100,14 @@ def rollout(
          **phases[i].record(lifts)}
         for i, (s, c) in enumerate(zip(seeds, chosen, strict=True))
     ]  # fmt: skip
+
+
+def nearest_demos(demos: Sequence[Demo], obs: np.ndarray) -> list[int]:
+    """Per episode, the index of the demonstration whose first observation is nearest to the
+    episode's first observation ``obs`` [N, obs_dim] (the closest object and goal placement)."""
+    starts = np.stack([np.asarray(d.obs[0], dtype=np.float64) for d in demos])
+    distances = np.linalg.norm(obs[:, None, :] - starts[None, :, :], axis=-1)
+    return [int(i) for i in distances.argmin(axis=1)]
 
 
 def check_rollout_args(demos, seeds, demo_select: str, max_steps: int) -> None:
