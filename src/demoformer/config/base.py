@@ -16,6 +16,7 @@ DemoSelect = Literal["seed", "all", "nearest"]
 ExpertKind = Literal["scripted", "ppo"]
 Backend = Literal["local", "ray"]
 Activation = Literal["tanh", "relu", "elu"]
+Precision = Literal["fp32", "bf16"]
 ARCHS, METHODS, STARTS = get_args(Arch), get_args(Method), get_args(Start)
 DEMO_SELECTS, EXPERT_KINDS, BACKENDS = get_args(DemoSelect), get_args(ExpertKind), get_args(Backend)
 ACTIVATIONS = get_args(Activation)

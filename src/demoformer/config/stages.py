@@ -6,7 +6,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from demoformer.config.base import DemoSelect, ExpertKind, Method, Section, Start, _at_least
+from demoformer.config.base import (
+    DemoSelect,
+    ExpertKind,
+    Method,
+    Precision,
+    Section,
+    Start,
+    _at_least,
+)
 from demoformer.errors import UserError
 
 
@@ -108,13 +116,22 @@ class PretrainConfig(Section):
     """Stop after N validations without improvement (0: never stop early)."""
     resume: bool = False
     """Continue a run killed midway (same result as an uninterrupted run on the CPU)."""
+    precision: Precision = "fp32"
+    """fp32, or bf16: autocast the training forward pass to bfloat16 (pays at the gpu preset's
+    width and on CUDA; slower at d_model 64-128 on a CPU)."""
+    compile: bool = False
+    """Run the training forward pass through torch.compile (eager again, with a warning, where
+    compilation fails)."""
+    length_buckets: int = 1
+    """Decode each batch's episodes as N micro-batches of similar lengths (the same pairs and
+    loss, less padding, rounding differs; 1: off, the batch padded to its longest episode)."""
     reptile: ReptileConfig = field(default_factory=ReptileConfig)
     """Reptile's inner loop and meta-update."""
     validation: ValidationConfig = field(default_factory=ValidationConfig)
     """Early stopping on the setting's validation tasks."""
 
     def check(self) -> None:
-        _at_least(self, 1, "steps", "batch_size", "eval_every")
+        _at_least(self, 1, "steps", "batch_size", "eval_every", "length_buckets")
         if self.method == "single" and not self.tasks:
             raise UserError("--method single needs --tasks")
 

@@ -73,25 +73,71 @@ def all_pairs(demos: Sequence[Demo]) -> list[tuple[Demo, Demo]]:
     return [(m, n) for i, m in enumerate(demos) for j, n in enumerate(demos) if i != j]
 
 
-class PairSampler:
-    """Samples batches of pairs of one task's demonstrations, from a seeded generator."""
+class PackedDemos:
+    """Every demonstration of several tasks in two flat tensors on the training device (one row
+    a step, all demonstrations end to end, one zero row last for padding), so that a padded batch
+    is one gather: no per-batch Python collation, and memory close to the raw arrays' bytes."""
 
-    def __init__(self, demos_by_task: dict[str, list[Demo]], rng: np.random.Generator):
+    def __init__(self, demos_by_task: dict[str, list[Demo]], device: torch.device | str = "cpu"):
+        demos = [d for ds in demos_by_task.values() for d in ds]
+        self.lengths = np.array([len(d.obs) for d in demos], np.int64)
+        starts = np.concatenate([[0], np.cumsum(self.lengths)])
+        self.obs = torch.zeros(int(starts[-1]) + 1, demos[0].obs.shape[1], device=device)
+        self.actions = torch.zeros(len(self.obs), demos[0].actions.shape[1], device=device)
+        for demo, start in zip(demos, starts, strict=False):
+            self.obs[start : start + len(demo.obs)] = torch.from_numpy(demo.obs)
+            self.actions[start : start + len(demo.obs)] = torch.from_numpy(demo.actions)
+        self.starts = torch.from_numpy(starts[:-1]).to(device)
+        counts = [len(ds) for ds in demos_by_task.values()]
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        self.first = dict(zip(demos_by_task, first.tolist(), strict=True))
+        self.count = dict(zip(demos_by_task, counts, strict=True))
+
+    def flat_obs(self) -> torch.Tensor:
+        """Every observation of every demonstration, [steps, obs_dim], in the tasks' order."""
+        return self.obs[:-1]
+
+    def gather(self, ids: np.ndarray) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Zero-padded obs [B, T, obs_dim], actions [B, T, action_dim] and mask [B, T] of the
+        demonstrations ``ids``, T their longest length (the padding of ``pad``)."""
+        lengths = self.lengths[ids]
+        device = self.obs.device
+        steps = torch.arange(int(lengths.max()), device=device)
+        mask = steps < torch.from_numpy(lengths).to(device)[:, None]
+        rows = self.starts[torch.from_numpy(ids).to(device)][:, None] + steps
+        rows = torch.where(mask, rows, len(self.obs) - 1)
+        return self.obs[rows], self.actions[rows], mask
+
+
+class PairSampler:
+    """Samples batches of pairs of one task's demonstrations, from a seeded generator; batches
+    are gathered from the tasks' demonstrations packed on ``device``."""
+
+    def __init__(
+        self,
+        demos_by_task: dict[str, list[Demo]],
+        rng: np.random.Generator,
+        device: torch.device | str = "cpu",
+    ):
         if not demos_by_task:
             raise UserError("no tasks to sample demonstration pairs from")
-        self.demos_by_task = demos_by_task
+        self.packed = PackedDemos(demos_by_task, device)
         self.tasks = sorted(demos_by_task)
         self.rng = rng
 
-    def pair(self, task: str) -> tuple[Demo, Demo]:
-        """Two distinct demonstrations (d_m, d_n) of ``task`` (the same one if it is alone)."""
-        demos = self.demos_by_task[task]
-        if len(demos) == 1:
-            return demos[0], demos[0]
-        m, n = self.rng.choice(len(demos), size=2, replace=False)
-        return demos[m], demos[n]
+    def pair(self, task: str) -> tuple[int, int]:
+        """Indices (d_m, d_n) of two distinct demonstrations of ``task`` (the same one if it is
+        alone), into the packed demonstrations."""
+        first, count = self.packed.first[task], self.packed.count[task]
+        if count == 1:
+            return first, first
+        m, n = self.rng.choice(count, size=2, replace=False)
+        return first + int(m), first + int(n)
 
     def batch(self, batch_size: int, task: str | None = None) -> PairBatch:
         """A batch of pairs of ``task``, or of tasks drawn uniformly per pair (multi-task)."""
         tasks = [task] * batch_size if task else self.rng.choice(self.tasks, size=batch_size)
-        return collate_pairs([self.pair(str(t)) for t in tasks])
+        ids = np.array([self.pair(str(t)) for t in tasks], np.int64)
+        obs, actions, mask = self.packed.gather(ids[:, 0])
+        demo_obs, demo_actions, demo_mask = self.packed.gather(ids[:, 1])
+        return PairBatch(demo_obs, demo_actions, demo_mask, obs, actions, mask)

@@ -3,7 +3,7 @@ serves test-time fine-tuning and the validation fine-tuning of early stopping.""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -19,10 +19,15 @@ def make_adam(policy: torch.nn.Module, lr: float) -> torch.optim.Adam:
 
 
 def optimizer_step(
-    policy: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: PairBatch, grad_clip: float
+    policy: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    batch: PairBatch,
+    grad_clip: float,
+    loss_fn: Callable[[PairBatch], torch.Tensor] | None = None,
 ) -> float:
-    """One Adam step on the L_bc loss of ``batch``; returns the loss before the step."""
-    loss = batch_loss(policy, batch)
+    """One Adam step on the L_bc loss of ``batch`` (``loss_fn``, default ``batch_loss``);
+    returns the loss before the step."""
+    loss = loss_fn(batch) if loss_fn else batch_loss(policy, batch)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     if grad_clip > 0:

@@ -30,6 +30,7 @@ from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
 from demoformer.training.adapt import make_adam, optimizer_step
 from demoformer.training.early_stopping import EarlyStopping, ValidationData, validation_loss
+from demoformer.training.loss import TrainingLoss
 from demoformer.training.reptile import Reptile
 
 
@@ -89,14 +90,17 @@ class Pretraining:
         reptile = config.reptile
         lr = reptile.inner_lr if config.method == "reptile" else config.lr
         self.optimizer = make_adam(self.policy, lr)
+        self.loss = TrainingLoss(self.policy, config.precision, config.compile,
+                                 config.length_buckets)  # fmt: skip
         self.reptile = None
         if config.method == "reptile":
             self.reptile = Reptile(self.policy, self.optimizer, reptile.inner_steps,
                                    reptile.inner_batch_size, reptile.meta_batch,
-                                   reptile.keep_inner_optimizer, config.grad_clip)  # fmt: skip
+                                   reptile.keep_inner_optimizer, config.grad_clip,
+                                   self.loss)  # fmt: skip
         self.stopper = EarlyStopping(config.patience)
         self.step, self.log_offset, self.resumed = 0, 0, False
-        self.sampler = PairSampler(tasks.train_demos, self.rng)
+        self.sampler = PairSampler(tasks.train_demos, self.rng, self.device)
         self.logger: RunLogger | None = None
 
     def restore(self, saved: TrainingState) -> None:
@@ -133,7 +137,9 @@ class Pretraining:
                 self.sampler, order, meta_lr(self.config, self.step), self.device
             )
         batch = self.sampler.batch(self.config.batch_size).to(self.device)
-        return [optimizer_step(self.policy, self.optimizer, batch, self.config.grad_clip)]
+        return [
+            optimizer_step(self.policy, self.optimizer, batch, self.config.grad_clip, self.loss)
+        ]
 
     def validate(self) -> None:
         """Fine-tune a copy on each validation task, keep the best weights by held-out L_bc."""

@@ -3,9 +3,11 @@ theta to W on batches of pairs of that task, then move theta <- theta + beta (W 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 
-from demoformer.data.pairs import PairSampler
+from demoformer.data.pairs import PairBatch, PairSampler
 from demoformer.training.adapt import optimizer_step
 
 
@@ -39,6 +41,7 @@ class Reptile:
         meta_batch: int = 1,
         keep_inner_optimizer: bool = False,
         grad_clip: float = 1.0,
+        loss_fn: Callable[[PairBatch], torch.Tensor] | None = None,
     ):
         self.policy, self.optimizer = policy, optimizer
         self.params = [p for p in policy.parameters()]
@@ -46,7 +49,7 @@ class Reptile:
         self.delta = [torch.zeros_like(p) for p in self.params]
         self.inner_steps, self.inner_batch_size = inner_steps, inner_batch_size
         self.meta_batch, self.keep_inner_optimizer = meta_batch, keep_inner_optimizer
-        self.grad_clip = grad_clip
+        self.grad_clip, self.loss_fn = grad_clip, loss_fn
 
     def sync_theta(self) -> None:
         """Take theta from the policy's current parameters (after loading or resuming)."""
@@ -64,6 +67,7 @@ class Reptile:
                 self.optimizer,
                 sampler.batch(self.inner_batch_size, task).to(device),
                 self.grad_clip,
+                self.loss_fn,
             )
             for _ in range(self.inner_steps)
         ]
