@@ -1,0 +1,62 @@
+"""Measure a lever on the VALIDATION tasks of a setting (where defaults are chosen), and, for
+calibration only, on its first two test tasks: the reproduction's own pre-training unit and
+cells, with any --set overrides, fine-tuned on K demonstrations and evaluated in simulation.
+Prints one JSON row per cell and the mean success per (role, K, task) at the end.
+
+Usage (the README's lever table):
+    python examples/levers.py OUT --setting push-to-pick-place --arm multitask:transformer \
+        --seeds 0,1 --ks 1,5 --episodes 40 [--data DATA] [--set policy.relative_features=true]
+"""
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+from demoformer.config.args import parse_sets
+from demoformer.data.collect import collect
+from demoformer.reproduce.grid import ARM_METHODS, run_cell, run_pretrain
+from demoformer.reproduce.profiles import build_config, plan
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out")
+    parser.add_argument("--setting", default="push-to-pick-place")
+    parser.add_argument("--arm", default="multitask:transformer", help="INIT:ARCH")
+    parser.add_argument("--seeds", default="0,1")
+    parser.add_argument("--ks", default="1,5")
+    parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--data", default="", help="dataset folder (default: OUT/data)")
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
+    args = parser.parse_args()
+    sizes = {"grid.settings": args.setting, "eval.episodes": args.episodes, "eval.max_steps": 500}
+    config = build_config("quick", sizes, parse_sets(args.set))
+    setting = plan(config)[0]
+    init, arch = args.arm.split(":")
+    data = args.data or str(Path(args.out) / "data")
+    tasks = (*setting.validation, *setting.test[:2])
+    pretraining = (*setting.train, *setting.validation)
+    collect(list(pretraining), Path(data), config.collect)
+    collect(
+        list(setting.test[:2]),
+        Path(data),
+        config.collect,
+        num_demos=max(map(int, args.ks.split(","))),
+    )
+    means = defaultdict(list)
+    for seed in map(int, args.seeds.split(",")):
+        if ARM_METHODS[init]:
+            run_pretrain(config, data, args.out, setting, ARM_METHODS[init], arch, seed)
+        for k in map(int, args.ks.split(",")):
+            for task in tasks:
+                row = run_cell(config, data, args.out, setting.name, init, arch, k, seed, task)
+                row["role"] = "validation" if task in setting.validation else "test"
+                means[row["role"], k, task].append(row["success_rate"])
+                print(json.dumps(row), flush=True)
+    summary = {f"{r}:K={k}:{t}": sum(v) / len(v) for (r, k, t), v in sorted(means.items())}
+    print(json.dumps(summary, indent=1))
+
+
+if __name__ == "__main__":
+    main()
