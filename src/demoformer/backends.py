@@ -46,9 +46,10 @@ class _Local:
 
 
 class _Ray:
-    """Ray tasks of one CPU each, on a local instance or on the cluster at ``address``."""
+    """Ray tasks of one CPU each, on a local instance or on the cluster at ``address``; a task
+    whose worker process dies is run again, up to ``retries`` times (Ray's task retries)."""
 
-    def __init__(self, workers: int, address: str | None):
+    def __init__(self, workers: int, address: str | None, retries: int):
         try:
             import ray
         except ImportError:
@@ -58,7 +59,7 @@ class _Ray:
             ray.init(address=address, log_to_driver=False)
         else:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-        self.remote = ray.remote(num_cpus=1, max_retries=1)(_call)
+        self.remote = ray.remote(num_cpus=1, max_retries=retries)(_call)
 
     def submit(self, unit: Unit):
         return self.remote.remote(unit.fn, unit.args)
@@ -84,11 +85,15 @@ def run_units(
     address: str | None = None,
     on_result: Callable[[Unit, Any], None] | None = None,
     desc: str = "reproduce",
+    retries: int = 3,
 ) -> dict[str, Any]:
-    """Run every unit as soon as the unit it waits for is done; returns results by key."""
+    """Run every unit as soon as the unit it waits for is done; returns results by key. On Ray,
+    a unit whose worker died is retried up to ``retries`` times, so a unit must give the same
+    result when it is run again over what a killed attempt left (every unit resumes or redoes
+    its own run folder)."""
     if backend not in BACKENDS:
         raise UserError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
-    executor = _Local(workers) if backend == "local" else _Ray(workers, address)
+    executor = _Local(workers) if backend == "local" else _Ray(workers, address, retries)
     results: dict[str, Any] = {}
     waiting = list(units)
     running: dict[Any, Unit] = {}

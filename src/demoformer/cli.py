@@ -10,52 +10,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
+from demoformer.cli_data import cmd_collect, cmd_export, cmd_import, cmd_info
+from demoformer.cli_options import COMMANDS, Parser, command, config_options, resolved_config
 from demoformer.config import Config
-from demoformer.config.args import add_section_options, describe, given, parse_sets
+from demoformer.config.args import describe
 from demoformer.envs.gl import choose_gl_backend
 from demoformer.errors import UserError
-
-COMMANDS: dict[str, Callable[[argparse.ArgumentParser], None]] = {}
-
-
-def command(func: Callable[[argparse.ArgumentParser], None]):
-    """Register ``func`` as the builder of the subcommand named after it."""
-    COMMANDS[func.__name__.removeprefix("cmd_").replace("_", "-")] = func
-    return func
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):
-        raise UserError(f"{self.prog}: {message}")
-
-
-def _config_options(p: argparse.ArgumentParser, sections, preset: bool = False) -> None:
-    """The options of the configuration ``sections`` ((dotted key, flag prefix) pairs), and
-    ``--profile``, ``--set`` (and ``--preset``) beneath them."""
-    from demoformer.policies.presets import PRESETS
-    from demoformer.reproduce.profiles import PROFILES
-
-    for key, prefix in sections:
-        add_section_options(p, Config, key, prefix)
-    p.add_argument("--profile", choices=tuple(PROFILES), default="quick",
-                   help="start from this profile's values (quick: the defaults shown)")  # fmt: skip
-    if preset:
-        p.add_argument("--preset", choices=tuple(PRESETS), default=None,
-                       help="a policy size preset, applied after the profile")  # fmt: skip
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="override any field of the configuration tree (repeatable)")  # fmt: skip
-
-
-def _config(args: argparse.Namespace) -> Config:
-    """The resolved tree: defaults, profile, preset, the options given, then ``--set``."""
-    from demoformer.policies.presets import preset_overrides
-    from demoformer.reproduce.profiles import build_config
-
-    preset = preset_overrides(args.preset) if getattr(args, "preset", None) else {}
-    return build_config(args.profile, preset, given(args), parse_sets(args.set))
+from demoformer.io.atomic import DiskFullError, is_disk_full
 
 
 @command
@@ -85,27 +48,13 @@ def cmd_tasks(p: argparse.ArgumentParser) -> None:
     p.set_defaults(handler=run)
 
 
-@command
-def cmd_collect(p: argparse.ArgumentParser) -> None:
-    """Collect (or top up) successful expert demonstrations: scripted or learned (PPO) experts."""
-    p.add_argument("--tasks", required=True, help="task names, categories, SETTING:ROLE, or all")
-    p.add_argument("--out", type=Path, required=True, help="dataset folder")
-    _config_options(p, [("collect", "")])
-
-    def run(args) -> None:
-        from demoformer.data.collect import collect
-        from demoformer.envs.catalog import resolve_tasks
-
-        added = collect(resolve_tasks(args.tasks), args.out, _config(args).collect)
-        print(f"added {sum(added.values())} demonstrations to {len(added)} tasks in {args.out}")
-
-    p.set_defaults(handler=run)
+command(cmd_collect)
 
 
 @command
 def cmd_expert(p: argparse.ArgumentParser) -> None:
     """Learned PPO experts: train one per task (``train``), or summarise a folder (``info``)."""
-    sub = p.add_subparsers(dest="expert_command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="expert_command", required=True, parser_class=Parser)
     train = sub.add_parser(
         "train",
         help="train PPO experts, one per task (resumable)",
@@ -113,7 +62,7 @@ def cmd_expert(p: argparse.ArgumentParser) -> None:
     )
     train.add_argument("--tasks", required=True, help="task names, categories, SETTING:ROLE, all")
     train.add_argument("--out", type=Path, required=True, help="experts folder")
-    _config_options(train, [("ppo", ""), ("parallel", "")])
+    config_options(train, [("ppo", ""), ("parallel", "")])
     info = sub.add_parser("info", help="per task: timesteps, success rate, wall time")
     info.add_argument("experts", type=Path, help="experts folder")
     info.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -124,7 +73,7 @@ def cmd_expert(p: argparse.ArgumentParser) -> None:
         from demoformer.envs.catalog import resolve_tasks
         from demoformer.experts.ppo.train import format_experts, train_experts
 
-        config = _config(args)
+        config = resolved_config(args)
         tasks = resolve_tasks(args.tasks)
         summaries = train_experts(tasks, args.out, config.ppo, config.parallel)
         print(format_experts([summaries[t] for t in tasks if t in summaries]))
@@ -150,61 +99,20 @@ def cmd_expert(p: argparse.ArgumentParser) -> None:
     info.set_defaults(handler=run_info)
 
 
-@command
-def cmd_info(p: argparse.ArgumentParser) -> None:
-    """Summarise a dataset folder per task."""
-    p.add_argument("data", type=Path, help="dataset folder")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-
-    def run(args) -> None:
-        from demoformer.data.index import dataset_info, format_info
-
-        rows = dataset_info(args.data)
-        print(json.dumps(rows, indent=2) if args.json else format_info(rows))
-
-    p.set_defaults(handler=run)
-
-
-@command
-def cmd_import(p: argparse.ArgumentParser) -> None:
-    """Import your own demonstrations (npz, HDF5 or Minari) into a dataset folder, checked first."""
-    p.add_argument("src", type=Path, help="npz or HDF5 file, or Minari dataset folder")
-    p.add_argument("--out", type=Path, required=True, help="dataset folder (created or topped up)")
-    _config_options(p, [("imports", "")])
-
-    def run(args) -> None:
-        from demoformer.data.imports import import_demos
-
-        print(f"imported {import_demos(args.src, args.out, _config(args).imports)} demonstrations")
-
-    p.set_defaults(handler=run)
-
-
-@command
-def cmd_export(p: argparse.ArgumentParser) -> None:
-    """Export a dataset folder: one Minari dataset per task, under a Minari datasets root."""
-    p.add_argument("data", type=Path, help="dataset folder")
-    p.add_argument("--out", type=Path, required=True, help="Minari datasets root to write into")
-    _config_options(p, [("export", "")])
-
-    def run(args) -> None:
-        from demoformer.data.minari_io import export_minari
-
-        print("wrote", *export_minari(args.data, args.out, _config(args).export), f"to {args.out}")
-
-    p.set_defaults(handler=run)
+for _builder in (cmd_info, cmd_import, cmd_export):
+    command(_builder)
 
 
 @command
 def cmd_train(p: argparse.ArgumentParser) -> None:
     """Pre-train a policy: Reptile, multi-task, or plain training on given tasks."""
     sections = [("pretrain", ""), ("pretrain.reptile", ""), ("pretrain.validation", "val-")]
-    _config_options(p, [*sections, ("policy", "")], preset=True)
+    config_options(p, [*sections, ("policy", "")], preset=True)
 
     def run(args) -> None:
         from demoformer.training.pretrain import train
 
-        print(f"pre-trained run written to {train(_config(args))}")
+        print(f"pre-trained run written to {train(resolved_config(args))}")
 
     p.set_defaults(handler=run)
 
@@ -212,12 +120,12 @@ def cmd_train(p: argparse.ArgumentParser) -> None:
 @command
 def cmd_finetune(p: argparse.ArgumentParser) -> None:
     """Fine-tune a pre-trained (or randomly initialised) policy on K demonstrations."""
-    _config_options(p, [("adapt", ""), ("policy", "")], preset=True)
+    config_options(p, [("adapt", ""), ("policy", "")], preset=True)
 
     def run(args) -> None:
         from demoformer.training.finetune import finetune
 
-        print(f"fine-tuned run written to {finetune(_config(args))}")
+        print(f"fine-tuned run written to {finetune(resolved_config(args))}")
 
     p.set_defaults(handler=run)
 
@@ -228,7 +136,7 @@ def cmd_evaluate(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run", type=Path, required=True, help="fine-tuned run folder")
     p.add_argument("--task", default=None, help="task to run (default: the run's own task)")
     p.add_argument("--out", type=Path, default=None, help="folder for eval.json (default: --run)")
-    _config_options(p, [("eval", "")])
+    config_options(p, [("eval", "")])
 
     def run(args) -> None:
         from demoformer.envs.catalog import resolve_tasks
@@ -239,7 +147,7 @@ def cmd_evaluate(p: argparse.ArgumentParser) -> None:
         task = args.task
         if task is None:
             task = read_json(args.run / POLICY_FILE).get("metadata", {}).get("task") or ""
-        config = _config(args).eval
+        config = resolved_config(args).eval
         result = evaluate(args.run, resolve_tasks(task)[0], config, out=args.out or args.run)
         print(format_table(result))
 
@@ -251,12 +159,12 @@ def cmd_reproduce(p: argparse.ArgumentParser) -> None:
     """Reproduce the paper's figures: the whole grid, resumable, local or on Ray."""
     p.epilog = "configuration (--set KEY=VALUE; quick values): " + describe(Config, Config())
     p.add_argument("--out", type=Path, required=True, help="results folder")
-    _config_options(p, [("grid", ""), ("parallel", "")])
+    config_options(p, [("grid", ""), ("parallel", "")])
 
     def run(args) -> None:
         from demoformer.reproduce.run import reproduce
 
-        out = reproduce(args.out, _config(args), args.profile)
+        out = reproduce(args.out, resolved_config(args), args.profile)
         print(f"results, figures and REPORT.md written to {out}")
 
     p.set_defaults(handler=run)
@@ -278,8 +186,8 @@ def cmd_report(p: argparse.ArgumentParser) -> None:
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The top-level parser with every registered subcommand; with ``only``, just that one's
     options are built (some import torch: ``demoformer tasks`` need not wait for it)."""
-    parser = _Parser(prog="demoformer", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = Parser(prog="demoformer", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for name, builder in COMMANDS.items():
         p = sub.add_parser(name, help=builder.__doc__, description=builder.__doc__)
         if only is None or name == only:
@@ -301,6 +209,12 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:
         sys.stderr.close()
         return 0
+    except Exception as err:  # a full disk met outside the atomic writes (logs, TensorBoard)
+        if not is_disk_full(err):
+            raise
+        where = getattr(err, "filename", None) or "a file"
+        print(f"demoformer: error: {DiskFullError(where)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("demoformer: interrupted; finished work is saved, re-run to resume", file=sys.stderr)
         return 130

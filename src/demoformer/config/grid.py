@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from demoformer.config.base import ARCHS, ARM_INITS, Backend, Section
+from demoformer.config.base import ARCHS, ARM_INITS, Backend, Section, _at_least
 from demoformer.errors import UserError
 
 
@@ -63,3 +63,9 @@ class ParallelConfig(Section):
     """Units at once (0: the CPU count)."""
     address: str = ""
     """Address of an existing Ray cluster (HEAD:6379; empty: a local Ray instance)."""
+    retries: int = 3
+    """Ray backend: times a unit is run again after its worker process died (killed, out of
+    memory, a lost node); a unit that raises an error is not retried."""
+
+    def check(self) -> None:
+        _at_least(self, 0, "workers", "retries")

@@ -28,7 +28,8 @@ from demoformer.envs.seeds import SEED_STRIDE, demo_seed
 from demoformer.errors import UserError
 from demoformer.experts import make_expert
 from demoformer.experts.scripted import run_expert_episode
-from demoformer.io.atomic import check_output_dir, remove_stale_temporaries
+from demoformer.io.atomic import remove_stale_temporaries
+from demoformer.io.lock import folder_lock
 
 CHUNK = 4
 FLUSH_SECONDS = 15.0
@@ -134,28 +135,29 @@ def collect(
     """Top each task in ``out`` up to ``config.num_demos`` successful demonstrations of
     ``config.expert`` (the ``collect`` section, with ``options`` replacing its fields; a PPO
     expert whose reported success rate is below ``min_expert_success`` is reported and its task
-    skipped). Returns the number of demonstrations added per collected task."""
+    skipped). Returns the number of demonstrations added per collected task. ``out`` is
+    locked meanwhile: a second collection into it waits, then tops up what this one left."""
     config = dataclasses.replace(config or CollectConfig(), **options)
     num_demos, seed = config.num_demos, config.seed
     workers = config.workers or os.cpu_count() or 1
     source, tasks = expert_source(tasks, config)
     out = Path(out)
-    check_output_dir(out)
-    remove_stale_temporaries(out, f"*{TASK_SUFFIX}")
-    progress = {t: _load_progress(out, t, num_demos, seed, source) for t in tasks}
-    before = {t: len(p.demos) for t, p in progress.items()}
-    todo = [p for p in progress.values() if not p.done]
-    total = sum(num_demos - len(p.demos) for p in todo)
-    bar = tqdm(total=total, unit="demo", desc="collect", disable=not progress_bar or not total)
-    try:
-        if todo:
-            _run(todo, seed, workers, out, bar, source)
-    finally:
-        bar.close()
-        for p in progress.values():
-            if p.dirty:
-                _flush(out, p, seed, source)
-        write_index(out)
+    with folder_lock(out, "collect"):
+        remove_stale_temporaries(out, f"*{TASK_SUFFIX}")
+        progress = {t: _load_progress(out, t, num_demos, seed, source) for t in tasks}
+        before = {t: len(p.demos) for t, p in progress.items()}
+        todo = [p for p in progress.values() if not p.done]
+        total = sum(num_demos - len(p.demos) for p in todo)
+        bar = tqdm(total=total, unit="demo", desc="collect", disable=not progress_bar or not total)
+        try:
+            if todo:
+                _run(todo, seed, workers, out, bar, source)
+        finally:
+            bar.close()
+            for p in progress.values():
+                if p.dirty:
+                    _flush(out, p, seed, source)
+            write_index(out)
     for p in progress.values():
         if len(p.demos) < num_demos:
             print(

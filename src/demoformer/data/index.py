@@ -1,8 +1,11 @@
 """The dataset folder's index (``dataset.json``) and the per-task summary of ``demoformer
-info``, both read from the task files' attributes (no array is read)."""
+info``, both read from the task files' attributes (no array is read). The files are the truth:
+an index that is unreadable or disagrees with them is rebuilt from them, with a warning."""
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
 
 from demoformer.data.store import SCHEMA_VERSION, TASK_SUFFIX, read_task_lengths
@@ -12,8 +15,9 @@ from demoformer.io.atomic import write_json
 INDEX_NAME = "dataset.json"
 
 
-def write_index(out: Path) -> None:
-    """Rewrite ``dataset.json``, the small index of the task files in ``out``, atomically."""
+def build_index(out: Path) -> dict:
+    """The index of the task files in ``out``: per task, its file, demonstrations, attempts and
+    collection seed."""
     tasks = {}
     for path in sorted(out.glob(f"*{TASK_SUFFIX}")):
         lengths, attrs = read_task_lengths(path)
@@ -23,7 +27,34 @@ def write_index(out: Path) -> None:
             attempts=attrs.get("attempts"),
             collection_seed=attrs.get("collection_seed"),
         )
-    write_json(out / INDEX_NAME, {"schema_version": SCHEMA_VERSION, "tasks": tasks})
+    return {"schema_version": SCHEMA_VERSION, "tasks": tasks}
+
+
+def write_index(out: Path) -> None:
+    """Rewrite ``dataset.json``, the small index of the task files in ``out``, atomically."""
+    write_json(Path(out) / INDEX_NAME, build_index(Path(out)))
+
+
+def load_index(data_dir: Path) -> dict:
+    """``dataset.json`` of ``data_dir``, checked against the task files; when it is missing,
+    unreadable or stale it is rebuilt from them (with a warning on stderr), never half-trusted."""
+    path = Path(data_dir) / INDEX_NAME
+    fresh = build_index(Path(data_dir))
+    try:
+        stale = json.loads(path.read_text()) != fresh
+        problem = "disagrees with the task files"
+    except FileNotFoundError:
+        stale, problem = True, "is missing"
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        stale, problem = True, "is unreadable"
+    if stale:
+        try:
+            write_json(path, fresh)
+            done = "rebuilt it from the task files"
+        except (OSError, UserError):
+            done = "could not rewrite it; the task files are used"
+        print(f"demoformer: warning: {path} {problem}; {done}", file=sys.stderr)
+    return fresh
 
 
 def dataset_info(data_dir: Path) -> list[dict]:
@@ -31,6 +62,7 @@ def dataset_info(data_dir: Path) -> list[dict]:
     data_dir = Path(data_dir)
     if not data_dir.is_dir():
         raise UserError(f"{data_dir}: no such dataset folder")
+    load_index(data_dir)
     rows = []
     for path in sorted(data_dir.glob(f"*{TASK_SUFFIX}")):
         lengths, attrs = read_task_lengths(path)

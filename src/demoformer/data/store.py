@@ -77,7 +77,7 @@ def _read(path: Path, body) -> tuple[list, dict]:
         raise UserError(f"{path}: no such dataset file")
     try:
         with h5py.File(path, "r") as f:
-            attrs = {k: _decode_attr(v) for k, v in f.attrs.items()}
+            attrs = {k: decode_attr(v) for k, v in f.attrs.items()}
             version = attrs.get("schema_version")
             if version != SCHEMA_VERSION:
                 raise UserError(f"{path}: schema version {version}, expected {SCHEMA_VERSION}")
@@ -105,7 +105,9 @@ def _read_demo(group: h5py.Group, task: str) -> Demo:
     return Demo(obs, actions, group["rewards"][()], int(group.attrs["seed"]), task)
 
 
-def _decode_attr(value):
+def decode_attr(value):
+    """An HDF5 attribute as Python: text decoded, JSON lists and dicts parsed, NumPy scalars
+    unwrapped."""
     if isinstance(value, bytes):
         value = value.decode()
     if isinstance(value, str) and value[:1] in ("[", "{"):

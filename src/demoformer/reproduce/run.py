@@ -21,6 +21,7 @@ from demoformer.data.collect import collect
 from demoformer.data.store import task_file
 from demoformer.errors import UserError
 from demoformer.io.atomic import read_json, write_bytes_atomic, write_json
+from demoformer.io.lock import folder_lock
 from demoformer.io.platform import package_versions
 from demoformer.reproduce.grid import grid, run_cell
 from demoformer.reproduce.profiles import plan
@@ -70,10 +71,15 @@ def _collect_all(config: Config, data: Path, workers: int) -> None:
 
 
 def reproduce(out: Path | str, config: Config, profile_name: str = "") -> Path:
-    """Run (or resume) the whole reproduction of ``config`` into ``out`` and write its report."""
+    """Run (or resume) the whole reproduction of ``config`` into ``out`` and write its report;
+    ``out`` is locked meanwhile (a second reproduction into it waits, then resumes)."""
+    with folder_lock(out, "reproduce"):
+        return _reproduce(Path(out), config, profile_name)
+
+
+def _reproduce(out: Path, config: Config, profile_name: str) -> Path:
+    """``reproduce`` once ``out`` is locked."""
     start = time.monotonic()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     info_path = out / META_FILE
     info = read_json(info_path) if info_path.exists() else {}
     resolved = dataclasses.asdict(config)
@@ -99,7 +105,8 @@ def reproduce(out: Path | str, config: Config, profile_name: str = "") -> Path:
 
     try:
         units = grid(config, str(data), str(out))
-        run_units(units, parallel.backend, workers, parallel.address or None, on_result=record)
+        run_units(units, parallel.backend, workers, parallel.address or None, on_result=record,
+                  retries=parallel.retries)  # fmt: skip
     finally:
         info["wall_time_s"] += time.monotonic() - start
         write_json(info_path, info)

@@ -23,6 +23,7 @@ from demoformer.data.pairs import PairSampler
 from demoformer.data.store import Demo, DemoDataset, normalization_stats
 from demoformer.envs.catalog import get_setting, resolve_tasks
 from demoformer.errors import UserError
+from demoformer.io.lock import folder_lock
 from demoformer.io.platform import resolve_device
 from demoformer.io.runs import RunLogger, write_config
 from demoformer.io.state import STATE_DIR, TrainingState, load_state, save_state
@@ -219,14 +220,16 @@ def saved_state(config: PretrainConfig) -> TrainingState | None:
 
 def train(config: Config, progress_bar: bool = True) -> Path:
     """Run (or resume) pre-training with the ``pretrain`` and ``policy`` sections of
-    ``config``; writes the run folder and returns its path."""
-    saved = saved_state(config.pretrain)
-    if saved and saved.info.get("finished"):
-        return Path(config.pretrain.out)
-    run = Pretraining(config.pretrain, config.policy, load_tasks(config.pretrain))
-    if saved:
-        run.restore(saved)
-    run.open_run()
-    run.loop(progress_bar)
-    run.finish()
+    ``config``; writes the run folder and returns its path. The folder is locked meanwhile: a
+    second ``train`` into it waits for this one."""
+    with folder_lock(config.pretrain.out, "train"):
+        saved = saved_state(config.pretrain)
+        if saved and saved.info.get("finished"):
+            return Path(config.pretrain.out)
+        run = Pretraining(config.pretrain, config.policy, load_tasks(config.pretrain))
+        if saved:
+            run.restore(saved)
+        run.open_run()
+        run.loop(progress_bar)
+        run.finish()
     return run.out

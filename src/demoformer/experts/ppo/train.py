@@ -133,7 +133,7 @@ def train_experts(
                 for i, task in enumerate(tasks)
             ]
             on_result = lambda *_: write_experts_index(out)  # noqa: E731 (current if killed)
-            run_units(units, backend, workers, address, on_result, "experts")
+            run_units(units, backend, workers, address, on_result, "experts", parallel.retries)
     finally:
         summaries = write_experts_index(out)
     return summaries

@@ -1,0 +1,206 @@
+"""A disk that fills up midway, at each stage that writes (collection, pre-training checkpoints,
+fine-tuning, evaluation with its video, the report): a one-line error saying the disk is full,
+exit status 2, no partial file under a final name, and the same result as an undisturbed run once
+space is freed. On a real small file system (a tmpfs, where this machine lets root mount one)
+and with ``ENOSPC`` injected at the middle one of a stage's atomic writes."""
+
+from __future__ import annotations
+
+import csv
+import errno
+import json
+import os
+import shutil
+import subprocess
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from demoformer.cli import main
+from demoformer.data.store import read_task_file
+from demoformer.io import atomic
+from demoformer.io.tensors import load_tensors
+
+TINY = ["--set", "policy.d_model=32", "--set", "policy.max_demo_tokens=32"]
+LOGS = ("metrics.jsonl", "events.out.tfevents")
+"""Append-only logs: a resumed run cuts them back to what its saved state had seen."""
+
+
+def _sets(**values) -> list[str]:
+    return [a for k, v in values.items() for a in ("--set", f"{k.replace('__', '.')}={v}")]
+
+
+def _argv(stage: str, out, inputs) -> list[str]:
+    """The command of ``stage`` writing into ``out``."""
+    data, run = inputs["data"], inputs["run"]
+    if stage == "collect":
+        return ["collect", "--tasks", "reach-v3,button-press-v3", "--num-demos", "2",
+                "--workers", "1", "--out", str(out)]  # fmt: skip
+    if stage == "train":
+        return ["train", "--resume", *TINY, *_sets(
+            pretrain__data=data, pretrain__out=out, pretrain__setting="reach-to-pick-place",
+            pretrain__tasks="reach-v3,button-press-v3", pretrain__steps=8, pretrain__eval_every=4,
+            pretrain__validation__demos=2, pretrain__validation__heldout=2,
+            pretrain__validation__steps=3, pretrain__batch_size=4,
+            pretrain__reptile__inner_batch_size=4, pretrain__reptile__inner_steps=2)]  # fmt: skip
+    if stage == "finetune":
+        return ["finetune", *TINY, *_sets(adapt__init="random", adapt__task="reach-v3",
+                adapt__num_demos=2, adapt__steps=5, adapt__data=data, adapt__out=out)]  # fmt: skip
+    if stage == "evaluate":
+        return ["evaluate", "--run", str(run), "--out", str(out),
+                *_sets(eval__episodes=2, eval__max_steps=15, eval__video=1)]  # fmt: skip
+    shutil.copy(inputs["results"], out / "results.csv")
+    return ["report", str(out)]
+
+
+def _result(stage: str, out):
+    """What a stage produced, to compare with an undisturbed run."""
+    if stage == "collect":
+        found = {}
+        for path in sorted(out.glob("*.hdf5")):
+            demos, _ = read_task_file(path)
+            found[path.name] = [(d.seed, d.obs.tobytes(), d.actions.tobytes()) for d in demos]
+        return found
+    if stage in ("train", "finetune"):
+        return {k: v.numpy().tobytes() for k, v in load_tensors(out / "model.safetensors").items()}
+    if stage == "evaluate":
+        result = json.loads((out / "eval.json").read_text())
+        assert list(out.glob("videos/*.mp4"))
+        return {k: v for k, v in result.items() if not k.startswith(("timing", "wall"))}
+    return (out / "REPORT.md").read_text()
+
+
+def _check_complete(out) -> None:
+    """Every file under a final name is whole: readable by its own reader; no temporary left."""
+    for path in out.rglob("*"):
+        if path.is_dir() or path.name.startswith(".demoformer") or path.name.startswith(LOGS):
+            continue
+        assert atomic.TMP_MARK not in path.name, f"temporary file left: {path}"
+        if path.suffix == ".json":
+            json.loads(path.read_text())
+        elif path.suffix == ".hdf5":
+            read_task_file(path)
+        elif path.suffix == ".safetensors":
+            load_tensors(path)
+        elif path.suffix == ".mp4":
+            assert imageio.get_reader(path).count_frames() > 0
+        elif path.suffix == ".png":
+            assert imread(path).size > 0
+        elif path.suffix == ".csv":
+            assert list(csv.DictReader(path.open()))
+        else:
+            path.read_text()
+
+
+@pytest.fixture(scope="module")
+def inputs(small_data, tmp_path_factory):
+    """A fine-tuned run to evaluate and a results table to report on, on the ordinary disk."""
+    tmp = tmp_path_factory.mktemp("inputs")
+    run = tmp / "run"
+    assert main(_argv("finetune", run, {"data": small_data, "run": None})) == 0
+    results = tmp / "results.csv"
+    with results.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["setting", "init", "arch", "k", "seed", "task", "success_rate",
+                         "ci_low", "ci_high", "mean_return", "episodes"])  # fmt: skip
+        for i, (init, arch) in enumerate([("random", "transformer"), ("reptile", "transformer")]):
+            for k in (1, 5):
+                writer.writerow(["reach-to-pick-place", init, arch, k, 0, "pick-place-v3",
+                                 0.1 * i + 0.05 * k, 0.0, 0.9, 10.0 * k, 20])  # fmt: skip
+    return {"data": small_data, "run": run, "results": results}
+
+
+_REFERENCE: dict[str, tuple] = {}
+
+
+def _reference(stage, inputs, tmp_path_factory, monkeypatch):
+    """The stage's undisturbed result, and how many atomic writes it made."""
+    if stage not in _REFERENCE:
+        out = tmp_path_factory.mktemp(f"reference-{stage}")
+        calls = []
+        real = atomic._fsync
+        with monkeypatch.context() as m:
+            m.setattr(atomic, "_fsync", lambda path: (calls.append(path), real(path)))
+            assert main(_argv(stage, out, inputs)) == 0
+        size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+        _REFERENCE[stage] = (_result(stage, out), len(calls), size)
+    return _REFERENCE[stage]
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 64 MiB tmpfs (root only); skipped where it cannot be mounted (the injected variant
+    covers the same cases)."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    if os.geteuid() != 0 or not shutil.which("mount"):
+        pytest.skip("mounting a small file system needs root; the injected ENOSPC tests cover it")
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(mount)],
+                          capture_output=True)  # fmt: skip
+    if done.returncode:
+        pytest.skip(f"cannot mount a tmpfs here ({done.stderr.decode().strip()})")
+    yield mount
+    subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def _fill(disk, keep: int):
+    """Fill ``disk`` but for ``keep`` bytes; returns the ballast file (delete it to free)."""
+    ballast = disk / "ballast"
+    with ballast.open("wb") as f:
+        os.posix_fallocate(f.fileno(), 0, atomic.free_bytes(disk) - keep)
+    return ballast
+
+
+def _fails_full(argv, capsys) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("demoformer: error: ") == 1
+    message = err.split("demoformer: error: ")[1].splitlines()[0]  # (after any progress bar)
+    assert "disk full (no space left on device)" in message
+
+
+STAGES = ["collect", "train", "finetune", "evaluate", "report"]
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("stage", STAGES)
+def test_real_full_disk_fails_cleanly_then_resumes(
+    stage, inputs, small_disk, tmp_path_factory, monkeypatch, capsys
+):
+    expected, _, size = _reference(stage, inputs, tmp_path_factory, monkeypatch)
+    out = small_disk / "out"
+    out.mkdir()
+    ballast = _fill(small_disk, keep=max(size // 2, 4096))
+    _fails_full(_argv(stage, out, inputs), capsys)
+    _check_complete(out)
+    ballast.unlink()
+    assert main(_argv(stage, out, inputs)) == 0
+    assert _result(stage, out) == expected
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("stage", STAGES)
+def test_injected_enospc_fails_cleanly_then_resumes(
+    stage, inputs, tmp_path, tmp_path_factory, monkeypatch, capsys
+):
+    expected, writes, _ = _reference(stage, inputs, tmp_path_factory, monkeypatch)
+    out = tmp_path / "out"
+    out.mkdir()
+    calls = []
+    real = atomic._fsync
+
+    def full_after_half(path):
+        calls.append(path)
+        if len(calls) > writes // 2:  # the disk fills at the middle write and stays full
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        real(path)
+
+    with monkeypatch.context() as m:
+        m.setattr(atomic, "_fsync", full_after_half)
+        _fails_full(_argv(stage, out, inputs), capsys)
+    _check_complete(out)
+    assert main(_argv(stage, out, inputs)) == 0
+    assert _result(stage, out) == expected
+    assert np.all([not p.name.endswith(atomic.TMP_MARK) for p in out.rglob("*")])
