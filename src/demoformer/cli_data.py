@@ -37,10 +37,10 @@ def cmd_info(p: argparse.ArgumentParser) -> None:
         from demoformer.data.check import check_dataset
         from demoformer.data.index import dataset_info, format_info
 
-        rows = dataset_info(args.data)
-        print(json.dumps(rows, indent=2) if args.json else format_info(rows))
         if args.check:
             check_dataset(args.data)
+        rows = dataset_info(args.data)
+        print(json.dumps(rows, indent=2) if args.json else format_info(rows))
 
     p.set_defaults(handler=run)
 
