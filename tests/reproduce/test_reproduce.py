@@ -9,13 +9,16 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
+from pathlib import Path
 
 import pytest
 
 from demoformer.cli import main
 from demoformer.errors import UserError
-from demoformer.reproduce.grid import grid
+from demoformer.reproduce import run as run_module
+from demoformer.reproduce.grid import grid, pretrain_config, run_pretrain
 from demoformer.reproduce.profiles import build_config
 from demoformer.reproduce.results import COLUMNS as RESULT_COLUMNS
 from demoformer.reproduce.run import reproduce
@@ -78,11 +81,44 @@ def test_rerun_skips_finished_cells(local_run):
 
 
 @pytest.mark.sim
-def test_ray_backend_gives_the_same_results(local_run, tmp_path):
-    pytest.importorskip("ray")
+def test_ray_backend_gives_the_same_results_after_a_killed_worker(local_run, tmp_path, monkeypatch):
+    ray = pytest.importorskip("ray")
     out, data = local_run
+    marker = tmp_path / "killed"
+
+    def grid_with_a_fault(*args):
+        units = grid(*args)
+        victim = next(u for u in units if u.fn is run_pretrain)
+        run_dir = Path(pretrain_config(*victim.args).pretrain.out)
+        victim.fn = KillOnce(victim.fn, marker, run_dir)
+        return units
+
+    monkeypatch.setattr(run_module, "grid", grid_with_a_fault)
+    ray.cloudpickle.register_pickle_by_value(sys.modules[KillOnce.__module__])
     ray_out = reproduce(tmp_path / "ray", smoke(data, backend="ray"), "smoke")
+    assert marker.exists()  # the unit's first attempt ran, and its worker was killed
     assert _rows(ray_out) == _rows(out)
+
+
+class KillOnce:
+    """A unit whose first attempt SIGKILLs its own worker process midway (once its run folder
+    holds its metrics log), so that Ray retries it; later attempts just run it."""
+
+    def __init__(self, fn, marker: Path, run_dir: Path):
+        self.fn, self.marker, self.run_dir = fn, marker, run_dir
+
+    def __call__(self, *args):
+        if self.marker.exists():
+            return self.fn(*args)
+        self.marker.write_text(str(os.getpid()))
+        threading.Thread(target=self._kill_when_started, daemon=True).start()
+        self.fn(*args)
+        os.kill(os.getpid(), signal.SIGKILL)  # had the unit ended first: killed at its end
+
+    def _kill_when_started(self) -> None:
+        while not (self.run_dir / "metrics.jsonl").exists():
+            time.sleep(0.005)  # polls for the state; no fixed wait
+        os.kill(os.getpid(), signal.SIGKILL)
 
 
 @pytest.mark.sim
