@@ -9,12 +9,14 @@ with the same step cap:
 * ``ours_1_worker`` / ``ours_2_workers``: ``demoformer.evaluate.evaluate`` with 1 and 2 workers.
 
 Prints progress, then one JSON line with ``ratio_vs_simulator`` (ours with 1 worker / simulator),
-``speedup_2_workers`` (1 worker / 2 workers), ``policy_share`` (fraction of the per-step time
-spent in ``policy.act``) and the raw timings; CPU seconds too, since wall times on a machine shared
-with other work mostly measure the contention. Goals: ratio <= 1.25, speed-up >= 1.7.
+``speedup_2_workers`` (1 worker / 2 workers, medians over rounds that interleave the two arms; the
+evaluation worker pool starts once, in the first round, and serves the others), ``policy_share``
+(fraction of the per-step time spent in ``policy.act``) and the raw timings; CPU seconds too,
+since wall times on a machine shared with other work mostly measure the contention. Goals:
+ratio <= 1.25, speed-up >= 1.7.
 
     .venv/bin/python benchmarks/evaluate.py [--episodes 100] [--max-steps 150] [--task push-v3]
-                                            [--batch-size N]
+                                            [--batch-size N] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import argparse
 import json
 import os
 import resource
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -77,6 +80,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--max-steps", type=int, default=150)
     parser.add_argument("--batch-size", type=int, default=None, help="default: evaluate's")
+    parser.add_argument("--repeats", type=int, default=3, help="rounds of both arms (medians)")
     args = parser.parse_args()
 
     from demoformer.evaluation.evaluate import evaluate
@@ -90,13 +94,15 @@ def main() -> None:
                       device="cpu")  # fmt: skip
         if args.batch_size:
             common["batch_size"] = args.batch_size
-        timings, cpu, results = {}, {}, {}
-        for workers in (1, 2):
-            start, start_cpu = time.perf_counter(), cpu_seconds()
-            results[workers] = evaluate(run_dir, workers=workers, **common)
-            timings[workers] = time.perf_counter() - start
-            cpu[workers] = cpu_seconds() - start_cpu
-            print(f"ours, {workers} worker(s): {timings[workers]:.2f} s", flush=True)
+        timings, cpu, results, rounds = {}, {}, {}, {1: [], 2: []}
+        for _ in range(args.repeats):  # arms interleaved; the worker pool starts in round one
+            for workers in (1, 2):
+                start, start_cpu = time.perf_counter(), cpu_seconds()
+                results[workers] = evaluate(run_dir, workers=workers, **common)
+                rounds[workers].append(time.perf_counter() - start)
+                cpu[workers] = cpu_seconds() - start_cpu
+                print(f"ours, {workers} worker(s): {rounds[workers][-1]:.2f} s", flush=True)
+        timings = {w: statistics.median(t) for w, t in rounds.items()}
     one = results[1]
     assert one["per_episode"] == results[2]["per_episode"], "workers changed the results"
     seeds = [r["seed"] for r in one["per_episode"]]
@@ -114,6 +120,8 @@ def main() -> None:
         "simulator_s": simulator,
         "ours_1_worker_s": timings[1],
         "ours_2_workers_s": timings[2],
+        "rounds_s": rounds,
+        "speedup_2_workers_first_round": rounds[1][0] / rounds[2][0],
         "cpu_s": {"simulator": simulator_cpu, "ours_1_worker": cpu[1], "ours_2_workers": cpu[2]},
         "policy_s_1_worker": timing["policy_s"],
         "env_s_1_worker": timing["env_s"],

@@ -5,6 +5,8 @@ so they give the same results."""
 from __future__ import annotations
 
 import multiprocessing
+import time
+from collections import Counter
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -33,7 +35,7 @@ class _Local:
         self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
 
     def submit(self, unit: Unit):
-        return self.pool.submit(unit.fn, *unit.args)
+        return self.pool.submit(_call, unit.fn, unit.args)
 
     def wait_any(self, handles: list) -> list:
         return list(wait(handles, return_when=FIRST_COMPLETED)[0])
@@ -74,8 +76,23 @@ class _Ray:
         self.ray.shutdown()
 
 
-def _call(fn: Callable[..., Any], args: tuple) -> Any:
-    return fn(*args)
+def _call(fn: Callable[..., Any], args: tuple) -> tuple[Any, float, float]:
+    """``fn(*args)`` with the wall-clock times it started and ended, in the worker."""
+    start = time.time()
+    return fn(*args), start, time.time()
+
+
+def priority(units: list[Unit]) -> dict[str, tuple[int, int]]:
+    """Sort keys that start first the units most others wait for (pre-trainings, the long
+    units, before their many cells), so the cells that wait on them are ready early and the
+    short units fill the cores at the end; otherwise the grid's order."""
+    waiting_on = Counter(u.after for u in units if u.after)
+    return {u.key: (-waiting_on[u.key], i) for i, u in enumerate(units)}
+
+
+def busy_fraction(spans: dict[str, tuple[float, float]], workers: int, wall_s: float) -> float:
+    """The fraction of worker-seconds spent inside units over a run of ``wall_s`` seconds."""
+    return sum(end - start for start, end in spans.values()) / max(workers * wall_s, 1e-9)
 
 
 def run_units(
@@ -86,22 +103,26 @@ def run_units(
     on_result: Callable[[Unit, Any], None] | None = None,
     desc: str = "reproduce",
     retries: int = 3,
+    spans: dict[str, tuple[float, float]] | None = None,
 ) -> dict[str, Any]:
     """Run every unit as soon as the unit it waits for is done; returns results by key. On Ray,
     a unit whose worker died is retried up to ``retries`` times, so a unit must give the same
     result when it is run again over what a killed attempt left (every unit resumes or redoes
-    its own run folder)."""
+    its own run folder). Local units start in ``priority`` order as cores free up; each unit's
+    wall-clock (start, end) in its worker goes into ``spans`` when given."""
     if backend not in BACKENDS:
         raise UserError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
     executor = _Local(workers) if backend == "local" else _Ray(workers, address, retries)
     results: dict[str, Any] = {}
     waiting = list(units)
     running: dict[Any, Unit] = {}
+    order, slots = priority(units), workers if backend == "local" else len(units)
+    spans = {} if spans is None else spans
     bar = tqdm(total=len(units), unit="unit", desc=f"{desc} ({backend})")
     try:
         while waiting or running:
             ready = [u for u in waiting if u.after is None or u.after in results]
-            for unit in ready:
+            for unit in sorted(ready, key=lambda u: order[u.key])[: slots - len(running)]:
                 waiting.remove(unit)
                 running[executor.submit(unit)] = unit
             if not running:
@@ -109,7 +130,8 @@ def run_units(
                 raise UserError(f"units wait for unknown units: {', '.join(missing)}")
             for handle in executor.wait_any(list(running)):
                 unit = running.pop(handle)
-                results[unit.key] = executor.result(handle)
+                results[unit.key], *span = executor.result(handle)
+                spans[unit.key] = tuple(span)
                 bar.update(1)
                 if on_result:
                     on_result(unit, results[unit.key])

@@ -173,9 +173,9 @@ def test_a_spawned_worker_reproduces_this_process(run_dir) -> None:
                   stop_at_success=True, rng_seed=3)  # fmt: skip
     local, _ = run_batches(policy, batches, **kwargs)
     ctx = multiprocessing.get_context("spawn")
-    counter = ctx.Value("q", 0)
+    counter = ctx.Array("q", [1, 0])  # evaluation generation 1, next batch 0
     with ctx.Pool(1, _init_worker, (counter,)) as pool:
-        remote = pool.apply(_worker, (str(run_dir), "cpu", batches, kwargs))
+        remote = pool.apply(_worker, (str(run_dir), "cpu", batches, 1, kwargs))
     assert [record for _, part, _ in sorted(remote, key=lambda x: x[0]) for record in part] == local
     assert len({r["return"] for r in local}) == 3
 

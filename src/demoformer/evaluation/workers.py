@@ -1,8 +1,11 @@
 """Parallel evaluation: batches of episodes (fixed by episode index) handed out by a shared
-counter to this process and spawned workers, so results never depend on the number of workers."""
+counter to this process and pool workers, so results never depend on the number of workers. The
+pool starts once per process (forked from a server that has imported torch and MuJoCo already)
+and serves every evaluation after the first."""
 
 from __future__ import annotations
 
+import atexit
 import multiprocessing
 import queue
 from contextlib import contextmanager
@@ -25,14 +28,18 @@ def torch_threads(n: int):
         torch.set_num_threads(previous)
 
 
-def _drain(policy, batches: list[list[int]], counter, task: str, on_done=None, **kwargs):
-    """Run the batches whose indices the shared ``counter`` hands out until none is left; one
-    set of environments serves them all. Returns (batch index, records, stats) triples."""
+def _drain(policy, batches: list[list[int]], counter, generation: int, task: str, on_done=None,
+           **kwargs):  # fmt: skip
+    """Run the batches whose indices the shared ``counter`` (generation, next batch) hands out
+    until none is left, or the evaluation of ``generation`` is over; one set of environments
+    serves them all. Returns (batch index, records, stats) triples."""
     done, envs = [], None
     while True:
         with counter.get_lock():
-            index = counter.value
-            counter.value += 1
+            if counter[0] != generation:
+                return done
+            index = counter[1]
+            counter[1] += 1
         if index >= len(batches):
             return done
         seeds = batches[index]
@@ -45,6 +52,8 @@ def _drain(policy, batches: list[list[int]], counter, task: str, on_done=None, *
 
 
 _COUNTER = None
+_POOL: dict = {}
+"""This process's worker pool: ``pool``, its shared ``counter`` and its ``size``."""
 
 
 def _init_worker(counter) -> None:
@@ -54,27 +63,60 @@ def _init_worker(counter) -> None:
     torch.set_num_threads(1)
 
 
-def _worker(source, device: str, batches: list[list[int]], kwargs: dict):
+def _worker(source, device: str, batches: list[list[int]], generation: int, kwargs: dict):
     """Worker entry point: load the run's policy (or take the pickled one) and drain batches."""
+    with _COUNTER.get_lock():
+        if _COUNTER[0] != generation:
+            return []
     policy = load_run(source, device)[0] if isinstance(source, str) else source
-    return _drain(policy, batches, _COUNTER, **kwargs)
+    return _drain(policy, batches, _COUNTER, generation, **kwargs)
+
+
+def _close_pool() -> None:
+    """Stop this process's worker pool, if any."""
+    if _POOL:
+        _POOL.pop("pool").terminate()
+        _POOL.clear()
+
+
+def worker_pool(helpers: int):
+    """The pool of at least ``helpers`` workers and its counter, started on first use: workers
+    are forked from a server process that has imported this module (torch, MuJoCo, Meta-World)
+    once, where the platform has one (else spawned)."""
+    if _POOL.get("size", 0) < helpers:
+        _close_pool()
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        if ctx.get_start_method() == "forkserver":
+            ctx.set_forkserver_preload([__name__])
+        counter = ctx.Array("q", 2)
+        _POOL.update(pool=ctx.Pool(helpers, _init_worker, (counter,)), counter=counter,
+                     size=helpers)  # fmt: skip
+    return _POOL["pool"], _POOL["counter"]
+
+
+atexit.register(_close_pool)
 
 
 def run_batches(policy, batches: list[list[int]], workers: int = 1, source=None, device="cpu",
                 on_done=None, **kwargs) -> tuple[list[dict], dict]:  # fmt: skip
     """Records of every batch of seeds (in batch order) and summed timing stats. With workers > 1,
-    this process and ``workers - 1`` spawned ones (given ``source``: a run folder, else the
-    pickled policy) take the batches in turn; this one never waits for a worker still starting."""
-    ctx = multiprocessing.get_context("spawn")
-    counter, arrived = ctx.Value("q", 0), queue.Queue()
+    this process and ``workers - 1`` pool workers (given ``source``: a run folder, else the
+    pickled policy) take the batches in turn; this one never waits for a worker still starting,
+    and a worker that starts after the last batch was taken returns at once."""
     helpers = min(workers, len(batches)) - 1
-    pool = ctx.Pool(helpers, _init_worker, (counter,)) if helpers > 0 else None
+    pool, counter = worker_pool(helpers) if helpers > 0 else (None, multiprocessing.Array("q", 2))
+    arrived = queue.Queue()
+    with counter.get_lock():
+        generation = counter[0] = counter[0] + 1
+        counter[1] = 0
+    ok = False
     try:
-        args = (source if source is not None else policy, device, batches, kwargs)
+        args = (source if source is not None else policy, device, batches, generation, kwargs)
         for _ in range(helpers):
             pool.apply_async(_worker, args, callback=arrived.put, error_callback=arrived.put)
         with torch_threads(1):
-            done = _drain(policy, batches, counter, on_done=on_done, **kwargs)
+            done = _drain(policy, batches, counter, generation, on_done=on_done, **kwargs)
         while len(done) < len(batches):
             part = arrived.get()
             if isinstance(part, BaseException):
@@ -82,9 +124,12 @@ def run_batches(policy, batches: list[list[int]], workers: int = 1, source=None,
             done += part
             if on_done:
                 on_done(sum(len(records) for _, records, _ in part))
+        ok = True
     finally:
-        if pool is not None:
-            pool.terminate()
+        with counter.get_lock():
+            counter[0] += 1  # this evaluation is over: a helper starting late takes nothing
+        if not ok:
+            _close_pool()
     records, stats = [], {}
     for _, part, part_stats in sorted(done, key=lambda item: item[0]):
         records += part

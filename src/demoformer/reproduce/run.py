@@ -15,7 +15,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from demoformer.backends import Unit, run_units
+from demoformer.backends import Unit, busy_fraction, run_units
 from demoformer.config import Config
 from demoformer.data.collect import collect
 from demoformer.data.store import task_file
@@ -103,12 +103,17 @@ def _reproduce(out: Path, config: Config, profile_name: str) -> Path:
             rows[unit.key] = result
             write_results(out / RESULTS_FILE, list(rows.values()))
 
+    spans: dict[str, tuple[float, float]] = {}
+    units_start = time.time()
     try:
         units = grid(config, str(data), str(out))
         run_units(units, parallel.backend, workers, parallel.address or None, on_result=record,
-                  retries=parallel.retries)  # fmt: skip
+                  retries=parallel.retries, spans=spans)  # fmt: skip
     finally:
         info["wall_time_s"] += time.monotonic() - start
+        units_wall = time.time() - units_start
+        info.update(units_wall_s=units_wall, unit_seconds=sum(e - s for s, e in spans.values()),
+                    core_busy_fraction=busy_fraction(spans, workers, units_wall))  # fmt: skip
         write_json(info_path, info)
     info["finished"] = _now()
     write_json(info_path, info)
