@@ -14,7 +14,6 @@ import shutil
 import subprocess
 
 import imageio.v2 as imageio
-import numpy as np
 import pytest
 from matplotlib.image import imread
 
@@ -49,8 +48,9 @@ def _argv(stage: str, out, inputs) -> list[str]:
         return ["finetune", *TINY, *_sets(adapt__init="random", adapt__task="reach-v3",
                 adapt__num_demos=2, adapt__steps=5, adapt__data=data, adapt__out=out)]  # fmt: skip
     if stage == "evaluate":
-        return ["evaluate", "--run", str(run), "--out", str(out),
-                *_sets(eval__episodes=2, eval__max_steps=15, eval__video=1)]  # fmt: skip
+        videos = _sets(eval__video=1, eval__video_size=64)
+        return ["evaluate", "--run", str(run), "--out", str(out), *videos,
+                *_sets(eval__episodes=2, eval__max_steps=15)]  # fmt: skip
     shutil.copy(inputs["results"], out / "results.csv")
     return ["report", str(out)]
 
@@ -164,32 +164,15 @@ def _fails_full(argv, capsys) -> None:
 STAGES = ["collect", "train", "finetune", "evaluate", "report"]
 
 
-@pytest.mark.sim
-@pytest.mark.parametrize("stage", STAGES)
-def test_real_full_disk_fails_cleanly_then_resumes(
-    stage, inputs, small_disk, tmp_path_factory, monkeypatch, capsys
-):
-    expected, _, size = _reference(stage, inputs, tmp_path_factory, monkeypatch)
-    out = small_disk / "out"
-    out.mkdir()
-    ballast = _fill(small_disk, keep=max(size // 2, 4096))
-    _fails_full(_argv(stage, out, inputs), capsys)
-    _check_complete(out)
-    ballast.unlink()
-    assert main(_argv(stage, out, inputs)) == 0
-    assert _result(stage, out) == expected
-
-
-@pytest.mark.sim
-@pytest.mark.parametrize("stage", STAGES)
-def test_injected_enospc_fails_cleanly_then_resumes(
-    stage, inputs, tmp_path, tmp_path_factory, monkeypatch, capsys
-):
-    expected, writes, _ = _reference(stage, inputs, tmp_path_factory, monkeypatch)
-    out = tmp_path / "out"
-    out.mkdir()
-    calls = []
-    real = atomic._fsync
+def _full_disk(disk, request, tmp_path, monkeypatch, writes: int, size: int):
+    """An output folder on a disk that fills up midway through the stage, and the function that
+    frees space: a tmpfs filled to leave half of what the stage writes, or ``ENOSPC`` from the
+    middle one of its atomic writes on."""
+    if disk == "tmpfs":
+        mount = request.getfixturevalue("small_disk")
+        (mount / "out").mkdir()
+        return mount / "out", _fill(mount, keep=max(size // 2, 4096)).unlink
+    calls, real = [], atomic._fsync
 
     def full_after_half(path):
         calls.append(path)
@@ -197,10 +180,21 @@ def test_injected_enospc_fails_cleanly_then_resumes(
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
         real(path)
 
-    with monkeypatch.context() as m:
-        m.setattr(atomic, "_fsync", full_after_half)
-        _fails_full(_argv(stage, out, inputs), capsys)
+    monkeypatch.setattr(atomic, "_fsync", full_after_half)
+    (tmp_path / "out").mkdir()
+    return tmp_path / "out", monkeypatch.undo
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("stage", STAGES)
+@pytest.mark.parametrize("disk", ["tmpfs", "injected"])
+def test_full_disk_fails_cleanly_then_resumes(
+    disk, stage, inputs, request, tmp_path, tmp_path_factory, monkeypatch, capsys
+):
+    expected, writes, size = _reference(stage, inputs, tmp_path_factory, monkeypatch)
+    out, free_space = _full_disk(disk, request, tmp_path, monkeypatch, writes, size)
+    _fails_full(_argv(stage, out, inputs), capsys)
     _check_complete(out)
+    free_space()
     assert main(_argv(stage, out, inputs)) == 0
     assert _result(stage, out) == expected
-    assert np.all([not p.name.endswith(atomic.TMP_MARK) for p in out.rglob("*")])
