@@ -6,9 +6,9 @@ profile's scale (5,000 demonstrations a task) fit in memory?
   already made (quick profile's size, one torch thread, arms interleaved, medians); beside it
   the seconds a batch costs with the sampler and with the former per-batch Python collation;
 * ``paper_scale_load_s`` and ``paper_scale_memory_ratio``: 5,000 synthetic demonstrations of
-  30-170 steps written as one task file, then read into the sampler in a fresh process: its
-  seconds, and its resident memory growth over the raw bytes of the observation and action
-  arrays (also the peak).
+  30-170 steps written as one task file, then read straight into the packed arrays (as
+  pre-training reads its tasks) in a fresh process: its seconds, and its resident memory growth
+  over the raw bytes of the observation and action arrays (also the peak).
 
 Prints one JSON line last. ``.venv/bin/python benchmarks/data_path.py [--demos 5000]``
 """
@@ -38,11 +38,12 @@ LOAD = """
 import json, resource, sys, time
 def rss():
     return int(open("/proc/self/statm").read().split()[1]) * 4096
-from demoformer.data.pairs import PairSampler
+from demoformer.data.pairs import PackedDemos, PairSampler
 from demoformer.data.store import DemoDataset
 import numpy as np
 before, start = rss(), time.perf_counter()
-sampler = PairSampler(DemoDataset(sys.argv[1]).by_task([sys.argv[2]]), np.random.default_rng(0))
+files = {sys.argv[2]: DemoDataset(sys.argv[1]).path(sys.argv[2])}
+sampler = PairSampler(PackedDemos.from_files(files, None), np.random.default_rng(0))
 seconds = time.perf_counter() - start
 peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 print(json.dumps(dict(load_s=seconds, rss_growth=rss() - before, peak_growth=peak - before)))

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from demoformer.config import PolicyConfig
-from demoformer.data.pairs import PairSampler, collate_pairs
-from demoformer.data.store import Demo
+from demoformer.data.pairs import PackedDemos, PairSampler, collate_pairs
+from demoformer.data.store import Demo, write_task_file
 from demoformer.policies import build_policy
 from demoformer.training.adapt import make_adam, optimizer_step
 from demoformer.training.loss import TrainingLoss, batch_loss
@@ -56,6 +56,19 @@ def test_packed_sampler_gives_the_batches_of_python_collation():
         expected = collate_pairs(pairs)
         for field, value in vars(expected).items():
             assert torch.equal(getattr(batch, field), value), field
+
+
+def test_packed_from_task_files_equals_packed_from_memory(tmp_path):
+    tasks = toy_tasks(seed=4)
+    for name, demos in tasks.items():
+        write_task_file(tmp_path / f"{name}.hdf5", name, demos, {})
+    files = {name: tmp_path / f"{name}.hdf5" for name in reversed(list(tasks))}
+    read = PackedDemos.from_files(files, 3)
+    memory = PackedDemos.from_demos({name: tasks[name][:3] for name in files})
+    assert torch.equal(read.obs, memory.obs) and torch.equal(read.actions, memory.actions)
+    assert read.first == memory.first and read.count == dict.fromkeys(files, 3)
+    ids = np.array([0, 4, 5])
+    assert all(torch.equal(a, b) for a, b in zip(read.gather(ids), memory.gather(ids), strict=True))
 
 
 def _train(loss_options: dict, steps: int = 10, seed: int = 0):

@@ -3,13 +3,16 @@ padding, batches, all pairs of K demonstrations, and a seeded sampler for pre-tr
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from demoformer.data.store import Demo
+from demoformer.data.store import Demo, read_task_into, read_task_lengths
+from demoformer.envs.catalog import ACTION_DIM, OBS_DIM
 from demoformer.errors import UserError
 
 
@@ -78,20 +81,55 @@ class PackedDemos:
     a step, all demonstrations end to end, one zero row last for padding), so that a padded batch
     is one gather: no per-batch Python collation, and memory close to the raw arrays' bytes."""
 
-    def __init__(self, demos_by_task: dict[str, list[Demo]], device: torch.device | str = "cpu"):
-        demos = [d for ds in demos_by_task.values() for d in ds]
-        self.lengths = np.array([len(d.obs) for d in demos], np.int64)
-        starts = np.concatenate([[0], np.cumsum(self.lengths)])
-        self.obs = torch.zeros(int(starts[-1]) + 1, demos[0].obs.shape[1], device=device)
-        self.actions = torch.zeros(len(self.obs), demos[0].actions.shape[1], device=device)
-        for demo, start in zip(demos, starts, strict=False):
-            self.obs[start : start + len(demo.obs)] = torch.from_numpy(demo.obs)
-            self.actions[start : start + len(demo.obs)] = torch.from_numpy(demo.actions)
-        self.starts = torch.from_numpy(starts[:-1]).to(device)
-        counts = [len(ds) for ds in demos_by_task.values()]
-        first = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        self.first = dict(zip(demos_by_task, first.tolist(), strict=True))
-        self.count = dict(zip(demos_by_task, counts, strict=True))
+    def __init__(self, obs: np.ndarray, actions: np.ndarray, lengths: dict[str, list[int]],
+                 device: torch.device | str = "cpu"):  # fmt: skip
+        self.lengths = np.array([n for ns in lengths.values() for n in ns], np.int64)
+        self.obs = torch.from_numpy(obs).to(device)
+        self.actions = torch.from_numpy(actions).to(device)
+        self.starts = torch.from_numpy(np.cumsum(self.lengths) - self.lengths).to(device)
+        counts = [len(ns) for ns in lengths.values()]
+        first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
+        self.first = dict(zip(lengths, first.tolist(), strict=True))
+        self.count = dict(zip(lengths, counts, strict=True))
+
+    @staticmethod
+    def empty(lengths: dict[str, list[int]], obs_dim: int, action_dim: int):
+        """Zeroed flat obs and action arrays with room for demonstrations of ``lengths``."""
+        steps = sum(map(sum, lengths.values())) + 1
+        return np.zeros((steps, obs_dim), np.float32), np.zeros((steps, action_dim), np.float32)
+
+    @classmethod
+    def from_demos(cls, demos_by_task: dict[str, list[Demo]], device="cpu") -> PackedDemos:
+        """Pack demonstrations held in memory (in the tasks' order, then each task's)."""
+        lengths = {t: [len(d.obs) for d in ds] for t, ds in demos_by_task.items()}
+        first = next(d for ds in demos_by_task.values() for d in ds)
+        obs, actions = cls.empty(lengths, first.obs.shape[1], first.actions.shape[1])
+        start = 0
+        for demo in (d for ds in demos_by_task.values() for d in ds):
+            obs[start : start + len(demo.obs)] = demo.obs
+            actions[start : start + len(demo.obs)] = demo.actions
+            start += len(demo.obs)
+        return cls(obs, actions, lengths, device)
+
+    @classmethod
+    def from_files(cls, files: dict[str, Path], limit: int | None, device="cpu") -> PackedDemos:
+        """Read the first ``limit`` demonstrations of each task file straight into the packed
+        arrays (the paper profile's 5,000 a task fit in about their raw bytes)."""
+        lengths = {t: read_task_lengths(path)[0][:limit] for t, path in files.items()}
+        obs, actions = cls.empty(lengths, OBS_DIM, ACTION_DIM)
+        start = 0
+        for task, path in files.items():
+            steps = sum(lengths[task])
+            read_task_into(path, limit, obs[start : start + steps], actions[start : start + steps])
+            start += steps
+        return cls(obs, actions, lengths, device)
+
+    def to(self, device: torch.device | str) -> PackedDemos:
+        """The same demonstrations packed on ``device``."""
+        moved = copy.copy(self)
+        moved.obs, moved.actions = self.obs.to(device), self.actions.to(device)
+        moved.starts = self.starts.to(device)
+        return moved
 
     def flat_obs(self) -> torch.Tensor:
         """Every observation of every demonstration, [steps, obs_dim], in the tasks' order."""
@@ -111,18 +149,19 @@ class PackedDemos:
 
 class PairSampler:
     """Samples batches of pairs of one task's demonstrations, from a seeded generator; batches
-    are gathered from the tasks' demonstrations packed on ``device``."""
+    are gathered from the tasks' demonstrations packed on ``device`` (or as packed already)."""
 
     def __init__(
         self,
-        demos_by_task: dict[str, list[Demo]],
+        demos: dict[str, list[Demo]] | PackedDemos,
         rng: np.random.Generator,
         device: torch.device | str = "cpu",
     ):
-        if not demos_by_task:
+        if not isinstance(demos, PackedDemos) and not demos:
             raise UserError("no tasks to sample demonstration pairs from")
-        self.packed = PackedDemos(demos_by_task, device)
-        self.tasks = sorted(demos_by_task)
+        packed = isinstance(demos, PackedDemos)
+        self.packed = demos if packed else PackedDemos.from_demos(demos, device)
+        self.tasks = sorted(self.packed.count)
         self.rng = rng
 
     def pair(self, task: str) -> tuple[int, int]:

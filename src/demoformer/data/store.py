@@ -130,13 +130,17 @@ class DemoDataset:
         """Tasks that have a file in this folder."""
         return sorted(p.stem for p in self.root.glob("*.hdf5"))
 
+    def path(self, task: str) -> Path:
+        """The file of ``task``'s demonstrations; a one-line error if there is none."""
+        path = task_file(self.root, task)
+        if not path.is_file():
+            raise UserError(f"{self.root}: no demonstrations of {task} (missing {path.name})")
+        return path
+
     def demos(self, task: str, k: int | None = None) -> list[Demo]:
         """The demonstrations of ``task`` ordered by seed; the first ``k`` if ``k`` is given."""
         if task not in self._cache:
-            path = task_file(self.root, task)
-            if not path.is_file():
-                raise UserError(f"{self.root}: no demonstrations of {task} (missing {path.name})")
-            self._cache[task] = read_task_file(path)[0]
+            self._cache[task] = read_task_file(self.path(task))[0]
         demos = self._cache[task]
         if k is not None:
             if k < 1:
@@ -151,7 +155,27 @@ class DemoDataset:
         return {task: self.demos(task, k) for task in tasks}
 
 
+def read_task_into(path: Path, limit: int | None, obs: np.ndarray, actions: np.ndarray) -> None:
+    """Read the first ``limit`` demonstrations of a task file end to end into the rows of
+    ``obs`` and ``actions`` (sized by ``read_task_lengths``): no per-demonstration copies."""
+
+    def body(f, _):
+        start = 0
+        for name in sorted(f.keys())[:limit]:
+            length = _demo_length(f[name])
+            f[name]["obs"].read_direct(obs, dest_sel=np.s_[start : start + length])
+            f[name]["actions"].read_direct(actions, dest_sel=np.s_[start : start + length])
+            start += length
+
+    _read(path, body)
+
+
+def observation_stats(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dimension mean and standard deviation of observations [steps, obs_dim]."""
+    obs = np.asarray(obs).astype(np.float64)
+    return obs.mean(0).astype(np.float32), obs.std(0).astype(np.float32)
+
+
 def normalization_stats(demos: Iterable[Demo]) -> tuple[np.ndarray, np.ndarray]:
     """Per-dimension mean and standard deviation of the observations of ``demos``."""
-    obs = np.concatenate([d.obs for d in demos]).astype(np.float64)
-    return obs.mean(0).astype(np.float32), obs.std(0).astype(np.float32)
+    return observation_stats(np.concatenate([d.obs for d in demos]))

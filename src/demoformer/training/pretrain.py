@@ -19,8 +19,8 @@ import torch
 from tqdm import tqdm
 
 from demoformer.config import Config, PolicyConfig, PretrainConfig
-from demoformer.data.pairs import PairSampler
-from demoformer.data.store import Demo, DemoDataset, normalization_stats
+from demoformer.data.pairs import PackedDemos, PairSampler
+from demoformer.data.store import DemoDataset, observation_stats
 from demoformer.envs.catalog import get_setting, resolve_tasks
 from demoformer.errors import UserError
 from demoformer.io.lock import folder_lock
@@ -43,7 +43,7 @@ class Tasks:
     setting: str
     train: list[str]
     validation: list[str]
-    train_demos: dict[str, list[Demo]]
+    train_data: PackedDemos
     validation_data: ValidationData
 
 
@@ -54,7 +54,7 @@ def load_tasks(config: PretrainConfig) -> Tasks:
     train_tasks = resolve_tasks(config.tasks) if config.tasks else list(setting.train)
     dataset = DemoDataset(config.data)
     limit = config.demos_per_task or None
-    train_demos = {t: d[:limit] for t, d in dataset.by_task(train_tasks).items()}
+    train_data = PackedDemos.from_files({t: dataset.path(t) for t in train_tasks}, limit)
     val_tasks = (
         [] if config.method == "single" else [t for t in setting.validation if t not in train_tasks]
     )
@@ -64,7 +64,7 @@ def load_tasks(config: PretrainConfig) -> Tasks:
         if len(demos) < need:
             raise UserError(f"{task}: validation needs {need} demonstrations, {len(demos)} found")
     validation = ValidationData.split({t: dataset.demos(t)[:need] for t in val_tasks}, val.demos)
-    return Tasks(setting.name, train_tasks, val_tasks, train_demos, validation)
+    return Tasks(setting.name, train_tasks, val_tasks, train_data, validation)
 
 
 def meta_lr(config: PretrainConfig, step: int) -> float:
@@ -82,9 +82,8 @@ class Pretraining:
         self.out = Path(config.out)
         self.device = resolve_device(config.device)
         torch.manual_seed(config.seed)
-        demos = (d for ds in tasks.train_demos.values() for d in ds)
         self.policy = build_policy(policy_config)
-        self.policy.set_normalization(*normalization_stats(demos))
+        self.policy.set_normalization(*observation_stats(tasks.train_data.flat_obs().numpy()))
         self.policy.to(self.device)
         self.scratch = build_policy(policy_config).to(self.device)
         self.rng = np.random.default_rng(config.seed)
@@ -101,7 +100,7 @@ class Pretraining:
                                    self.loss)  # fmt: skip
         self.stopper = EarlyStopping(config.patience)
         self.step, self.log_offset, self.resumed = 0, 0, False
-        self.sampler = PairSampler(tasks.train_demos, self.rng, self.device)
+        self.sampler = PairSampler(tasks.train_data.to(self.device), self.rng)
         self.logger: RunLogger | None = None
 
     def restore(self, saved: TrainingState) -> None:
