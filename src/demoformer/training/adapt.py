@@ -14,8 +14,9 @@ from demoformer.training.loss import batch_loss
 
 
 def make_adam(policy: torch.nn.Module, lr: float) -> torch.optim.Adam:
-    """The Adam optimiser that every training loop of the project uses."""
-    return torch.optim.Adam(policy.parameters(), lr=lr)
+    """The Adam optimiser that every training loop of the project uses (the multi-tensor
+    implementation: fewer small kernels, the same bits as the per-tensor one on the CPU)."""
+    return torch.optim.Adam(policy.parameters(), lr=lr, foreach=True)
 
 
 def optimizer_step(
@@ -31,7 +32,7 @@ def optimizer_step(
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     if grad_clip > 0:
-        torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip)
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), grad_clip, foreach=True)
     optimizer.step()
     return float(loss.detach())
 
