@@ -203,13 +203,13 @@ def test_training_lowers_the_loss(arch, small_data, tmp_path):
 @pytest.mark.sim
 def test_pretraining_never_loads_test_tasks(small_data, tmp_path, monkeypatch):
     loaded = []
-    original = DemoDataset.demos
+    original = DemoDataset.path  # every read of a task's file asks for its path
 
-    def spy(self, task, k=None):
+    def spy(self, task):
         loaded.append(task)
-        return original(self, task, k)
+        return original(self, task)
 
-    monkeypatch.setattr(DemoDataset, "demos", spy)
+    monkeypatch.setattr(DemoDataset, "path", spy)
     train(tiny_config(small_data, tmp_path, method="reptile"), progress_bar=False)
     assert set(loaded) == {"reach-v3", "button-press-v3", "button-press-wall-v3", "door-unlock-v3"}
     assert "pick-place-v3" not in loaded  # a test task of the setting, present in the folder
