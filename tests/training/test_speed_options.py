@@ -4,16 +4,19 @@ the default fp32 CPU path stays bit-for-bit deterministic, and the options that 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
 
-from demoformer.config import PolicyConfig
+from demoformer.config import PolicyConfig, PretrainConfig
 from demoformer.data.pairs import PackedDemos, PairSampler, collate_pairs
 from demoformer.data.store import Demo, write_task_file
 from demoformer.policies import build_policy
 from demoformer.training.adapt import make_adam, optimizer_step
 from demoformer.training.loss import TrainingLoss, batch_loss
+from demoformer.training.pretrain import SPEED_OPTIONS, without_default_speed_options
 
 POLICY = PolicyConfig(d_model=16, n_heads=2, d_ff=32, max_demo_tokens=8)
 
@@ -136,3 +139,10 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
         value = loss(batch)
     assert loss.compiled is None
     assert float(value) == float(batch_loss(policy, batch))
+
+
+def test_speed_options_at_defaults_stay_out_of_config_files():
+    plain = without_default_speed_options(dataclasses.asdict(PretrainConfig()))
+    assert not set(SPEED_OPTIONS) & set(plain)  # so runs started before them still resume
+    fast = dataclasses.asdict(PretrainConfig(precision="bf16", length_buckets=2))
+    assert without_default_speed_options(fast) == plain | {"precision": "bf16", "length_buckets": 2}

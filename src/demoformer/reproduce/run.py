@@ -27,6 +27,7 @@ from demoformer.reproduce.grid import grid, run_cell
 from demoformer.reproduce.profiles import plan
 from demoformer.reproduce.report import write_report
 from demoformer.reproduce.results import COLUMNS, META_FILE, RESULTS_FILE
+from demoformer.training.pretrain import without_default_speed_options
 
 WHERE = ("parallel",)
 """Sections that say where units run, not what they compute: a resumed reproduction may change
@@ -49,6 +50,7 @@ def _what(tree: dict) -> dict:
     for section in WHERE:
         del tree[section]
     del tree["grid"]["data"]
+    tree["pretrain"] = without_default_speed_options(tree["pretrain"])
     return tree
 
 

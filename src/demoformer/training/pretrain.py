@@ -67,6 +67,17 @@ def load_tasks(config: PretrainConfig) -> Tasks:
     return Tasks(setting.name, train_tasks, val_tasks, train_data, validation)
 
 
+SPEED_OPTIONS = ("precision", "compile", "length_buckets")
+"""Fields that say how fast pre-training runs; at their defaults they are left out of the
+``config.json`` files, so runs and reproductions started before they existed still resume."""
+
+
+def without_default_speed_options(pretrain: dict) -> dict:
+    """The resolved ``pretrain`` section less the speed options that are at their defaults."""
+    defaults = dataclasses.asdict(PretrainConfig())
+    return {k: v for k, v in pretrain.items() if k not in SPEED_OPTIONS or v != defaults[k]}
+
+
 def meta_lr(config: PretrainConfig, step: int) -> float:
     """Reptile's beta at ``step``: annealed linearly from ``meta_lr`` to ``meta_lr_final``."""
     frac = min(step / config.steps, 1.0)
@@ -116,7 +127,7 @@ class Pretraining:
 
     def resolved_config(self) -> dict:
         """The run's ``config.json``: its sections, fully resolved, and the tasks it reads."""
-        pretrain = dataclasses.asdict(self.config)
+        pretrain = without_default_speed_options(dataclasses.asdict(self.config))
         del pretrain["resume"]
         tasks = dict(train_tasks=self.tasks.train, validation_tasks=self.tasks.validation)
         return dict(pretrain=pretrain, policy=self.policy_config.to_dict(), kind="pretrain") | tasks
