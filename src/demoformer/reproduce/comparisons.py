@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from demoformer.evaluation.phases import PHASES
-from demoformer.reproduce.results import ARCH_LABELS, INIT_LABELS, SETTING_TITLES, cell_dir
+from demoformer.reproduce.results import ORDERS, SETTING_TITLES, arm_label, cell_dir, rank, sort_key
 
 BOOTSTRAP_SAMPLES = 2000
 """Resamples behind each interval (seeded, so the report is the same on every run)."""
@@ -68,17 +68,15 @@ def verdict(diff: dict[str, float]) -> str:
     return "A > B" if diff["low"] > 0 else "A < B" if diff["high"] < 0 else "no difference"
 
 
-def _label(arm: tuple[str, str]) -> str:
-    return f"{INIT_LABELS.get(arm[0], arm[0])} {ARCH_LABELS.get(arm[1], arm[1])}"
-
-
 def paired_table(episodes: Episodes) -> str:
     """Markdown rows: per setting, K and pair of arms, the paired difference of success."""
     lines = [
         "| setting | K | A | B | A − B (points) | 95% interval | paired episodes | verdict |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    cells = sorted({(s, k) for s, _, _, k in episodes}, key=lambda c: (_setting_rank(c[0]), c[1]))
+    cells = sorted(
+        {(s, k) for s, _, _, k in episodes}, key=lambda c: (rank(c[0], ORDERS["setting"]), c[1])
+    )
     for setting, k in cells:
         for a, b in PAIRS:
             first, second = episodes.get((setting, *a, k)), episodes.get((setting, *b, k))
@@ -90,7 +88,8 @@ def paired_table(episodes: Episodes) -> str:
                 np.array([second[e]["success"] for e in shared]),
             )
             lines.append(
-                f"| {SETTING_TITLES.get(setting, setting)} | {k} | {_label(a)} | {_label(b)} | "
+                f"| {SETTING_TITLES.get(setting, setting)} | {k} | {arm_label(*a)} | "
+                f"{arm_label(*b)} | "
                 f"{100 * d['mean']:+.1f} | [{100 * d['low']:+.1f}, {100 * d['high']:+.1f}] | "
                 f"{d['n']} | {verdict(d)} |"
             )
@@ -112,17 +111,10 @@ def failure_table(episodes: Episodes) -> str:
         n = sum(c.values())
         shares = " | ".join(f"{100 * c[p] / n:.0f}%" for p in PHASES)
         lines.append(f"| {SETTING_TITLES.get(setting, setting)} | {task} | "
-                     f"{_label((init, arch))} | {k} | {n} | {shares} |")  # fmt: skip
+                     f"{arm_label(init, arch)} | {k} | {n} | {shares} |")  # fmt: skip
     return "\n".join(lines) if len(lines) > 2 else ""
 
 
-def _setting_rank(setting: str) -> int:
-    order = list(SETTING_TITLES)
-    return order.index(setting) if setting in order else len(order)
-
-
 def _failure_key(item: tuple) -> tuple:
-    (setting, task, init, arch, k), _ = item
-    inits, archs = list(INIT_LABELS), list(ARCH_LABELS)
-    return (_setting_rank(setting), task, inits.index(init) if init in inits else 99,
-            archs.index(arch) if arch in archs else 99, k)  # fmt: skip
+    """The report's order of a (setting, task, init, arch, k) failure row."""
+    return sort_key(dict(zip(("setting", "task", "init", "arch", "k"), item[0], strict=True)))

@@ -15,12 +15,11 @@ from demoformer.io.atomic import write_bytes_atomic
 from demoformer.reproduce.comparisons import failure_table, load_episodes, paired_table
 from demoformer.reproduce.figures import figure1, figure2, learning_curves
 from demoformer.reproduce.results import (
-    ARCH_LABELS,
     CELL,
-    INIT_LABELS,
     META_FILE,
     SETTING_TITLES,
     aggregate,
+    arm_label,
     load_results,
     per_task,
 )
@@ -113,11 +112,6 @@ def markdown_tables(rows: list[dict[str, Any]]) -> str:
     )
 
 
-def _arm(init: str, arch: str) -> str:
-    """A readable name of an (init, arch) arm, e.g. "Reptile Transformer"."""
-    return f"{INIT_LABELS.get(init, init)} {ARCH_LABELS.get(arch, arch)}"
-
-
 def _compare(cells: dict[tuple, dict], setting: str, other: tuple[str, str], k: int) -> str | None:
     """A sentence comparing Reptile Transformer with ``other`` at K, or None if either is absent."""
     a, b = cells.get((setting, "reptile", "transformer", k)), cells.get((setting, *other, k))
@@ -126,7 +120,7 @@ def _compare(cells: dict[tuple, dict], setting: str, other: tuple[str, str], k: 
     verb = "above" if a["mean"] > b["mean"] else "below" if a["mean"] < b["mean"] else "equal to"
     return (
         f"At K={k}, Reptile Transformer reaches {_mean_std(a)}%, {verb} "
-        f"{_arm(*other)} at {_mean_std(b)}%."
+        f"{arm_label(*other)} at {_mean_std(b)}%."
     )
 
 
@@ -141,13 +135,13 @@ def findings(rows: list[dict[str, Any]]) -> str:
         lines = [_compare(cells, setting, ("random", "transformer"), k) for k in few]
         lines.append(_compare(cells, setting, ("reptile", "lstm"), ks[0]))
         best = max((c for c in cells.values() if c["setting"] == setting), key=lambda c: c["mean"])
-        arm = _arm(best["init"], best["arch"])
+        arm = arm_label(best["init"], best["arch"])
         lines.append(f"The best mean success is {_pct(best['mean'])}% ({arm}, K={best['k']}).")
         perfect = [c for c in tasks if c["setting"] == setting and c["mean"] == 1.0]
         lines.append(f"{len(perfect)} (task, init, arch, K) cell(s) reach 100% on every seed.")
         if perfect:
             c = min(perfect, key=lambda c: c["k"])
-            arm = _arm(c["init"], c["arch"])
+            arm = arm_label(c["init"], c["arch"])
             lines.append(f"The smallest K with 100% on a task is {c['k']} ({c['task']}, {arm}).")
         out += [f"**{SETTING_TITLES.get(setting, setting)}**", ""]
         out += [f"- {line}" for line in lines if line] + [""]

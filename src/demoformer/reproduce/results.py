@@ -78,14 +78,19 @@ def _parse_row(path: Path, line: int, row: dict[str | None, Any]) -> dict[str, A
     return parsed
 
 
-def _rank(value: str, order: list[str]) -> tuple[int, str]:
+def rank(value: str, order: list[str]) -> tuple[int, str]:
     """Sort key: known values in their listed order, then unknown ones alphabetically."""
     return (order.index(value) if value in order else len(order), value)
 
 
-def _sort_key(cell: dict[str, Any]) -> tuple:
+def arm_label(init: str, arch: str) -> str:
+    """A readable name of an (init, arch) arm, e.g. "Reptile Transformer"."""
+    return f"{INIT_LABELS.get(init, init)} {ARCH_LABELS.get(arch, arch)}"
+
+
+def sort_key(cell: dict[str, Any]) -> tuple:
     """Sort key of a cell: setting, task (if any), init and arch in paper order, then K."""
-    setting, init, arch = (_rank(cell[key], order) for key, order in ORDERS.items())
+    setting, init, arch = (rank(cell[key], order) for key, order in ORDERS.items())
     return (setting, cell.get("task", ""), init, arch, cell["k"])
 
 
@@ -104,7 +109,7 @@ def aggregate(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         stats = {"mean": float(np.mean(means)), "std": float(np.std(means, ddof=0))}
         extra = {"n_seeds": len(means), "episodes": episodes[cell], "seed_means": means}
         cells.append({**dict(zip(CELL, cell)), **stats, **extra})
-    return sorted(cells, key=_sort_key)
+    return sorted(cells, key=sort_key)
 
 
 def per_task(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -113,4 +118,4 @@ def per_task(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for row in rows:
         groups[tuple(row[c] for c in TASK_CELL)].append(row["success_rate"])
     cells = [{**dict(zip(TASK_CELL, key)), "mean": float(np.mean(v))} for key, v in groups.items()]
-    return sorted(cells, key=_sort_key)
+    return sorted(cells, key=sort_key)
