@@ -5,7 +5,8 @@ Prints one JSON row per cell and the mean success per (role, K, task) at the end
 
 Usage (the README's lever table):
     python examples/levers.py OUT --setting push-to-pick-place --arm multitask:transformer \
-        --seeds 0,1 --ks 1,5 --episodes 40 [--data DATA] [--set policy.relative_features=true]
+        --seeds 0,1 --ks 1,5 --episodes 40 [--workers 2] [--data DATA] \
+        [--set policy.relative_features=true]
 """
 
 import argparse
@@ -15,8 +16,8 @@ from pathlib import Path
 
 from demoformer.config.args import parse_sets
 from demoformer.data.collect import collect
-from demoformer.reproduce.grid import ARM_METHODS, run_cell, run_pretrain
 from demoformer.reproduce.profiles import build_config, plan
+from demoformer.reproduce.studies import run_study, study_units
 
 
 def main() -> None:
@@ -27,6 +28,7 @@ def main() -> None:
     parser.add_argument("--seeds", default="0,1")
     parser.add_argument("--ks", default="1,5")
     parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--data", default="", help="dataset folder (default: OUT/data)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     args = parser.parse_args()
@@ -37,23 +39,16 @@ def main() -> None:
     data = args.data or str(Path(args.out) / "data")
     tasks = (*setting.validation, *setting.test[:2])
     pretraining = (*setting.train, *setting.validation)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    ks = [int(k) for k in args.ks.split(",")]
     collect(list(pretraining), Path(data), config.collect)
-    collect(
-        list(setting.test[:2]),
-        Path(data),
-        config.collect,
-        num_demos=max(map(int, args.ks.split(","))),
-    )
+    collect(list(setting.test[:2]), Path(data), config.collect, num_demos=max(ks))
+    units = study_units(config, data, args.out, setting, (init, arch), seeds, ks, tasks)
     means = defaultdict(list)
-    for seed in map(int, args.seeds.split(",")):
-        if ARM_METHODS[init]:
-            run_pretrain(config, data, args.out, setting, ARM_METHODS[init], arch, seed)
-        for k in map(int, args.ks.split(",")):
-            for task in tasks:
-                row = run_cell(config, data, args.out, setting.name, init, arch, k, seed, task)
-                row["role"] = "validation" if task in setting.validation else "test"
-                means[row["role"], k, task].append(row["success_rate"])
-                print(json.dumps(row), flush=True)
+    for row in run_study(units, args.workers, desc="levers"):
+        row["role"] = "validation" if row["task"] in setting.validation else "test"
+        means[row["role"], row["k"], row["task"]].append(row["success_rate"])
+        print(json.dumps(row), flush=True)
     summary = {f"{r}:K={k}:{t}": sum(v) / len(v) for (r, k, t), v in sorted(means.items())}
     print(json.dumps(summary, indent=1))
 

@@ -1,0 +1,115 @@
+"""Which early-stopping criterion tracks what we are judged on? For every pre-trained run of a
+finished reproduction, compare two things measurable at training time, on the VALIDATION
+tasks, as predictors of its K-shot success on the TEST tasks (from ``results.csv``):
+
+- its best validation L_bc (what early stopping selects on today), and
+- its closed-loop success on the validation tasks after fine-tuning on K of their
+  demonstrations (the validation tasks' simulator is available at training time).
+
+Prints, per setting and pooled over settings (ranks within a setting), Spearman's rank
+correlation of each predictor with test success (validation loss negated, so that +1 is a
+perfect predictor for both; n/a where either is constant, e.g. validation tasks every run
+solves), and writes OUT/proxy.json.
+
+Usage: python examples/proxy.py RESULTS OUT [--k 5] [--episodes 20] [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from demoformer.config import Config
+from demoformer.config.args import from_dict, override
+from demoformer.io.atomic import read_json, write_json
+from demoformer.reproduce.profiles import plan
+from demoformer.reproduce.results import META_FILE, load_results, pretrain_dir
+from demoformer.reproduce.studies import (
+    pooled_success,
+    pretrain_summary,
+    ranks,
+    run_study,
+    spearman,
+    study_units,
+)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("results", type=Path, help="a finished reproduction's folder")
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--k", type=int, default=5)
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    tree = read_json(args.results / META_FILE)["config"]
+    config = override(from_dict(Config, tree), {"eval.episodes": args.episodes})
+    data = config.grid.data or str(args.results / "data")
+    args.out.mkdir(parents=True, exist_ok=True)
+    if not (args.out / "pretrain").exists():  # the reproduction's runs, read where cells look
+        (args.out / "pretrain").symlink_to((args.results / "pretrain").resolve())
+    test = defaultdict(list)
+    for row in load_results(args.results):
+        if row["k"] == args.k:
+            test[row["setting"], row["init"], row["arch"], row["seed"]].append(row)
+
+    runs, units = [], []
+    seeds = [int(s) for s in config.grid.values("seeds")]
+    for setting in plan(config):
+        arms = {(i, a) for i, a in config.grid.arm_list() if i in ("multitask", "reptile")}
+        for init, arch in sorted(arms):
+            tag = f"{setting.name}/{init}-{arch}/"
+            units += study_units(config, data, str(args.out), setting, (init, arch), seeds,
+                                 [args.k], setting.validation, tag=tag)  # fmt: skip
+            runs += [(setting.name, init, arch, seed, tag) for seed in seeds]
+    rows = run_study(units, args.workers, desc="proxy")
+
+    table = []
+    for setting, init, arch, seed, tag in runs:
+        cells = [r for r in rows if r["key"].startswith(tag) and r["seed"] == seed]
+        run = pretrain_dir(args.results, setting, init, arch, seed)
+        table.append(dict(setting=setting, run=f"{init}-{arch}/seed{seed}",
+                          val_loss=pretrain_summary(run)["best_val_loss"],
+                          val_success=pooled_success(cells)["success"],
+                          test_success=pooled_success(test[setting, init, arch, seed])["success"],
+                          ))  # fmt: skip
+    report = correlations(table)
+    write_json(args.out / "proxy.json", {"k": args.k, "episodes": args.episodes,
+                                         "runs": table, "correlations": report})  # fmt: skip
+    print("| setting | runs | Spearman: -val L_bc vs test | Spearman: val success vs test |")
+    print("| --- | --- | --- | --- |")
+    for r in report:
+        loss, success = ("n/a" if v is None else f"{v:+.2f}" for v in (r["loss"], r["success"]))
+        print(f"| {r['setting']} | {r['runs']} | {loss} | {success} |")
+    print(json.dumps(report))
+
+
+def correlations(table: list[dict]) -> list[dict]:
+    """Spearman's coefficient of each predictor with test success, per setting and pooled
+    (each setting's values replaced by their ranks within it, so that settings of different
+    difficulty do not make the correlation)."""
+    out, pooled = [], defaultdict(list)
+    for setting in dict.fromkeys(r["setting"] for r in table):
+        rs = [r for r in table if r["setting"] == setting]
+        cols = {k: [r[k] for r in rs] for k in ("val_loss", "val_success", "test_success")}
+        cols["val_loss"] = [-v for v in cols["val_loss"]]
+        for k, v in cols.items():
+            pooled[k] += list((ranks(v) - 1) / max(len(v) - 1, 1))
+        out.append(row(setting, cols) | {"val_success_std": float(np.std(cols["val_success"]))})
+    return [*out, row("pooled (ranks within settings)", pooled)]
+
+
+def row(name: str, cols: dict[str, list[float]]) -> dict:
+    """One line of the correlation table."""
+    loss, success = (spearman(cols[k], cols["test_success"]) for k in ("val_loss", "val_success"))
+    loss, success = (None if math.isnan(v) else round(v, 3) for v in (loss, success))
+    return dict(setting=name, runs=len(cols["test_success"]), loss=loss, success=success)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,167 @@
+"""How K-shot success on the VALIDATION tasks grows as pre-training grows along one axis at a
+time, from the quick profile's unit (30 demonstrations a task, 2,000 steps, d_model 64):
+demonstrations per training task, optimizer steps, width. Test tasks are never touched.
+
+Every run is the reproduction's own pre-training unit and cells, so the study resumes where
+it was stopped. Writes OUT/scaling.json (one row per setting x method x axis value) and the
+figure (one panel per axis, a line per setting and method, 95% Wilson intervals), and prints
+the README's table.
+
+Usage:
+    python examples/scaling.py OUT [--axes demos,steps,width] [--seeds 0] [--episodes 40] \
+        [--settings within-push,push-to-pick-place] [--methods multitask,reptile] \
+        [--figure docs/scaling.png] [--set SECTION.FIELD=VALUE ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+from demoformer.config.args import parse_sets
+from demoformer.data.collect import collect
+from demoformer.io.atomic import write_json
+from demoformer.policies import build_policy
+from demoformer.reproduce.profiles import build_config, plan
+from demoformer.reproduce.results import pretrain_dir
+from demoformer.reproduce.studies import pooled_success, pretrain_summary, run_study, study_units
+
+
+def width(d: int) -> dict[str, Any]:
+    """Transformer of width ``d`` (feed-forward 2d, as at the quick profile's 64)."""
+    return {"policy.d_model": d, "policy.d_ff": 2 * d}
+
+
+def steps(n: int) -> dict[str, Any]:
+    """``n`` optimizer steps, validated four times as the quick profile's 2,000 are."""
+    return {"pretrain.steps": n, "pretrain.eval_every": n // 4}
+
+
+AXES: dict[str, dict[int, dict[str, Any]]] = {
+    "demos": {n: {"pretrain.demos_per_task": n} for n in (30, 100, 300)},
+    "steps": {n: steps(n) for n in (2000, 8000, 32000)},
+    "width": {d: width(d) for d in (64, 128, 256)},
+}
+"""Each axis's values and the overrides of the quick unit that give them; the first value of
+every axis is the quick unit itself (one run serves all three axes)."""
+BASE = {"pretrain.demos_per_task": 30}
+"""The quick unit: its 30 demonstrations, read from the larger dataset the demos axis needs."""
+UNIT = {"demos": 30, "steps": 2000, "width": 64}
+
+
+def compute(config) -> float:
+    """Pre-training compute of a configuration, up to a constant: optimizer steps x pairs per
+    step x transformer parameters (the training FLOPs of a step grow with the parameters)."""
+    policy = build_policy(dataclasses.replace(config.policy, arch="transformer"))
+    params = sum(p.numel() for p in policy.parameters())
+    return config.pretrain.steps * config.pretrain.batch_size * params
+
+
+def variant_name(axis: str, value: int) -> str:
+    """Folder of one point of an axis (the quick unit is shared by the three axes)."""
+    return "quick" if UNIT[axis] == value else f"{axis}{value}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--axes", default="demos,steps,width")
+    parser.add_argument("--settings", default="within-push,push-to-pick-place")
+    parser.add_argument("--methods", default="multitask,reptile")
+    parser.add_argument("--seeds", default="0")
+    parser.add_argument("--k", type=int, default=5)
+    parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--figure", type=Path, default=Path("docs/scaling.png"))
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
+    args = parser.parse_args()
+    axes = args.axes.split(",")
+    seeds = [int(s) for s in args.seeds.split(",")]
+    sizes = {"grid.settings": args.settings, "eval.episodes": args.episodes, "eval.max_steps": 500}
+    config = build_config("quick", sizes, BASE, parse_sets(args.set))
+    data = str(args.out / "data")
+    most = max(AXES["demos"]) if "demos" in axes else UNIT["demos"]
+    settings = plan(config)
+    train = sorted({t for s in settings for t in s.train})
+    validation = sorted({t for s in settings for t in s.validation})
+    collect(train, Path(data), config.collect, num_demos=most)
+    collect(validation, Path(data), config.collect)
+
+    points = {(a, v): variant_name(a, v) for a in axes for v in AXES[a]}
+    units, where = {}, {}
+    for (axis, value), name in points.items():
+        variant = build_config("quick", sizes, BASE, AXES[axis][value], parse_sets(args.set))
+        out = str(args.out / name)
+        for setting in plan(variant):
+            for method in args.methods.split(","):
+                tag = f"{name}/{setting.name}/{method}/"
+                arm = (method, "transformer")
+                for unit in study_units(variant, data, out, setting, arm, seeds, [args.k],
+                                        setting.validation, tag=tag):  # fmt: skip
+                    units.setdefault(unit.key, unit)
+                where[axis, value, setting.name, method] = (out, tag, compute(variant))
+    rows = run_study(list(units.values()), args.workers, desc="scaling")
+
+    table, unit_compute = [], compute(config)
+    for (axis, value, setting, method), (out, tag, flops) in where.items():
+        cells = [r for r in rows if r["key"].startswith(tag)]
+        runs = [pretrain_dir(Path(out), setting, method, "transformer", s) for s in seeds]
+        val_loss = [pretrain_summary(r)["best_val_loss"] for r in runs]
+        table.append(dict(axis=axis, value=value, setting=setting, method=method,
+                          **pooled_success(cells), val_loss=sum(val_loss) / len(val_loss),
+                          compute=flops / unit_compute, seeds=len(seeds), k=args.k))  # fmt: skip
+    write_json(args.out / "scaling.json", {"rows": table, "command": vars(args) | {
+        "out": str(args.out), "figure": str(args.figure)}})  # fmt: skip
+    plot(table, args.figure)
+    print_table(table)
+
+
+def plot(table: list[dict[str, Any]], path: Path) -> None:
+    """One panel per axis: validation success against the axis value, a line per setting and
+    method, with 95% intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    axes = list(dict.fromkeys(r["axis"] for r in table))
+    fig, panels = plt.subplots(1, len(axes), figsize=(4.2 * len(axes), 3.4), squeeze=False)
+    labels = {"demos": "demonstrations per training task", "steps": "optimizer steps",
+              "width": "d_model"}  # fmt: skip
+    for panel, axis in zip(panels[0], axes):
+        lines = dict.fromkeys((r["setting"], r["method"]) for r in table if r["axis"] == axis)
+        for setting, method in lines:
+            rs = sorted((r for r in table if r["axis"] == axis and r["setting"] == setting
+                         and r["method"] == method), key=lambda r: r["value"])  # fmt: skip
+            x = [r["value"] for r in rs]
+            y = [100 * r["success"] for r in rs]
+            err = [[100 * (r["success"] - r["ci_low"]) for r in rs],
+                   [100 * (r["ci_high"] - r["success"]) for r in rs]]  # fmt: skip
+            panel.errorbar(x, y, yerr=err, marker="o", capsize=3, label=f"{method}, {setting}")
+        panel.set_xscale("log")
+        panel.set_xlabel(labels[axis])
+        panel.set_ylim(0, 105)
+        panel.grid(alpha=0.3)
+    panels[0][0].set_ylabel(f"validation success, K = {table[0]['k']} (%)")
+    panels[0][-1].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def print_table(table: list[dict[str, Any]]) -> None:
+    """The README's scaling table (markdown) and the rows as JSON."""
+    print("| axis | value | compute | setting | method | validation success (95% CI) | val L_bc |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for r in table:
+        ci = f"{100 * r['success']:.1f}% ({100 * r['ci_low']:.0f}-{100 * r['ci_high']:.0f})"
+        where = f"| {r['axis']} | {r['value']} | {r['compute']:.1f}x | {r['setting']} |"
+        print(f"{where} {r['method']} | {ci} | {r['val_loss']:.3f} |")
+    print(json.dumps(table))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,39 @@
+"""The statistics of the studies on validation tasks: ranks, Spearman's coefficient and the
+pooled success of a study's cells."""
+
+import math
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from demoformer.reproduce.studies import pooled_success, ranks, spearman
+
+
+def test_ranks_share_ties():
+    assert ranks([3.0, 1.0, 1.0, 2.0]).tolist() == [4.0, 1.5, 1.5, 3.0]
+
+
+@given(st.lists(st.integers(-1000, 1000), min_size=3, max_size=12, unique=True))
+def test_spearman_is_one_for_any_increasing_map(xs):
+    assert math.isclose(spearman(xs, [x**3 + 5 for x in xs]), 1.0)
+    assert math.isclose(spearman(xs, [-x for x in xs]), -1.0)
+
+
+def test_spearman_is_nan_without_spread():
+    assert math.isnan(spearman([1.0, 2.0, 3.0], [0.5, 0.5, 0.5]))
+
+
+def test_spearman_matches_pearson_of_ranks():
+    x, y = [0.1, 0.4, 0.2, 0.9, 0.5], [1.0, 3.0, 2.0, 4.0, 1.0]
+    expected = np.corrcoef(ranks(x), ranks(y))[0, 1]
+    assert math.isclose(spearman(x, y), expected)
+    assert 0 < spearman(x, y) < 1
+
+
+def test_pooled_success_weights_cells_by_episodes():
+    rows = [dict(success_rate=1.0, episodes=10), dict(success_rate=0.5, episodes=30)]
+    pooled = pooled_success(rows)
+    assert pooled["episodes"] == 40
+    assert math.isclose(pooled["success"], 25 / 40)
+    assert pooled["ci_low"] < 25 / 40 < pooled["ci_high"]
