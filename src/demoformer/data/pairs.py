@@ -14,6 +14,7 @@ import torch
 from demoformer.data.store import Demo, read_task_into, read_task_lengths
 from demoformer.envs.catalog import ACTION_DIM, OBS_DIM
 from demoformer.errors import UserError
+from demoformer.io.memory import release_freed_memory
 
 
 @dataclass
@@ -122,6 +123,7 @@ class PackedDemos:
             steps = sum(lengths[task])
             read_task_into(path, limit, obs[start : start + steps], actions[start : start + steps])
             start += steps
+        release_freed_memory()
         return cls(obs, actions, lengths, device)
 
     def to(self, device: torch.device | str) -> PackedDemos:
