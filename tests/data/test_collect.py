@@ -1,5 +1,5 @@
 """The resumable demonstration collector: successful episodes only, identical files for any
-number of workers or interruptions."""
+number of workers or interruptions; noise-injected (DART) collection records clean actions."""
 
 from __future__ import annotations
 
@@ -8,13 +8,18 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from demoformer.config import CollectConfig
 from demoformer.data.collect import collect
+from demoformer.data.sources import ExpertSource, check_same_origin
 from demoformer.data.store import read_task_file, task_file
 from demoformer.envs.factory import make_env, reset_to_seed
+from demoformer.errors import UserError
+from demoformer.experts.scripted import expert_action, scripted_expert
 
 pytestmark = pytest.mark.sim
 
@@ -76,3 +81,36 @@ def test_sigkill_midway_then_resume_matches_uninterrupted(tmp_path, small_data):
         want = read_task_file(task_file(small_data, task))[0]
         assert [d.seed for d in got] == [d.seed for d in want]
         assert all(np.array_equal(g.obs, w.obs) for g, w in zip(got, want))
+
+
+def test_action_noise_executes_noisy_actions_and_records_the_experts_clean_ones(
+    tmp_path, small_data
+):
+    noisy, again = tmp_path / "noisy", tmp_path / "again"
+    collect(["reach-v3"], noisy, num_demos=2, workers=1, action_noise=0.5, progress_bar=False)
+    demos, attrs = read_task_file(task_file(noisy, "reach-v3"))
+    assert len(demos) == 2 and attrs["action_noise"] == 0.5
+    expert = scripted_expert("reach-v3")
+    for d in demos:
+        assert all(np.array_equal(expert_action(expert, o), a) for o, a in zip(d.obs, d.actions))
+    clean = {d.seed: d for d in read_task_file(task_file(small_data, "reach-v3"))[0]}
+    for d in demos:
+        c = clean[d.seed]
+        assert np.array_equal(d.obs[0], c.obs[0])  # the same variation, another trajectory
+        assert len(d.obs) != len(c.obs) or not np.array_equal(d.obs, c.obs)
+    collect(["reach-v3"], again, num_demos=2, workers=2, action_noise=0.5, progress_bar=False)
+    for d, e in zip(demos, read_task_file(task_file(again, "reach-v3"))[0], strict=True):
+        assert d.seed == e.seed and np.array_equal(d.obs, e.obs)
+        assert np.array_equal(d.actions, e.actions) and np.array_equal(d.rewards, e.rewards)
+    for other in (0.1, 0.0):
+        with pytest.raises(UserError, match=f"--action-noise 0.5, not {other:g}"):
+            collect(["reach-v3"], noisy, num_demos=3, action_noise=other, progress_bar=False)
+
+
+def test_files_without_action_noise_hold_clean_demonstrations():
+    old = dict(expert="metaworld.policies (scripted)", expert_kind="scripted")
+    check_same_origin(Path("old.hdf5"), old, ExpertSource().attrs("reach-v3"))
+    with pytest.raises(UserError, match="old.hdf5: .*--action-noise 0, not 0.2"):
+        check_same_origin(Path("old.hdf5"), old, ExpertSource(action_noise=0.2).attrs("reach-v3"))
+    with pytest.raises(UserError, match="--action-noise must be at least 0"):
+        CollectConfig(action_noise=-0.1)

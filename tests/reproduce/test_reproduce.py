@@ -4,6 +4,7 @@ are written, and a killed reproduction resumes without redoing finished cells.""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import shutil
 import signal
@@ -18,8 +19,8 @@ import pytest
 from demoformer.cli import main
 from demoformer.errors import UserError
 from demoformer.reproduce import run as run_module
-from demoformer.reproduce.grid import grid, pretrain_config, run_pretrain
-from demoformer.reproduce.profiles import build_config
+from demoformer.reproduce.grid import dart_data, grid, pretrain_config, run_pretrain
+from demoformer.reproduce.profiles import build_config, plan
 from demoformer.reproduce.results import COLUMNS as RESULT_COLUMNS
 from demoformer.reproduce.run import reproduce
 
@@ -159,3 +160,29 @@ def test_bad_profile_override_is_refused(tmp_path, capsys):
     assert main([*argv[:3], "--set", "episodes"]) == 2
     assert "expected SECTION.FIELD=VALUE" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_action_noise_collects_and_pretrains_the_train_tasks_from_their_own_folder(
+    tmp_path, monkeypatch
+):
+    calls = []
+
+    def record(tasks, out, config, **options):
+        calls.append((tasks, out, options.get("action_noise", config.action_noise)))
+
+    monkeypatch.setattr(run_module, "collect", record)
+    monkeypatch.setattr(run_module, "task_file", lambda data, task: tmp_path)  # all "present"
+    config = smoke(tmp_path / "data", workers=1).override({"collect.action_noise": 0.2})
+    dart = tmp_path / "out" / "data-dart-0.2"
+    run_module._collect_all(config, tmp_path / "data", str(dart), 1)
+    p = plan(config)[0]
+    assert [(Path(o), n) for _, o, n in calls] == [(tmp_path / "data", 0.0)] * 2 + [(dart, 0.2)]
+    assert calls[2][0] == sorted(p.train) and set(calls[0][0]) == {*p.train, *p.validation}
+    unit = pretrain_config(config, "d", str(tmp_path / "out"), p, "reptile", "mlp", 0).pretrain
+    assert (unit.data, unit.train_data) == ("d", str(dart))
+    clean = pretrain_config(smoke("d"), "d", "o", p, "reptile", "mlp", 0).pretrain
+    assert clean.train_data == "" and dart_data(smoke("d"), "o") == ""
+    old = dataclasses.asdict(smoke("d"))
+    del old["collect"]["action_noise"], old["pretrain"]["train_data"]  # saved before they existed
+    assert run_module._what(old) == run_module._what(dataclasses.asdict(smoke("d")))
+    assert run_module._what(old) != run_module._what(dataclasses.asdict(config))

@@ -16,7 +16,7 @@ from demoformer.data.store import Demo, write_task_file
 from demoformer.policies import build_policy
 from demoformer.training.adapt import make_adam, optimizer_step
 from demoformer.training.loss import TrainingLoss, batch_loss
-from demoformer.training.pretrain import SPEED_OPTIONS, without_default_speed_options
+from demoformer.training.pretrain import LATER_OPTIONS, without_default_later_options
 
 POLICY = PolicyConfig(d_model=16, n_heads=2, d_ff=32, max_demo_tokens=8)
 
@@ -142,7 +142,7 @@ def test_compile_failure_falls_back_to_eager(monkeypatch):
 
 
 def test_speed_options_at_defaults_stay_out_of_config_files():
-    plain = without_default_speed_options(dataclasses.asdict(PretrainConfig()))
-    assert not set(SPEED_OPTIONS) & set(plain)  # so runs started before them still resume
+    plain = without_default_later_options(dataclasses.asdict(PretrainConfig()))
+    assert not set(LATER_OPTIONS) & set(plain)  # so runs started before them still resume
     fast = dataclasses.asdict(PretrainConfig(precision="bf16", length_buckets=2))
-    assert without_default_speed_options(fast) == plain | {"precision": "bf16", "length_buckets": 2}
+    assert without_default_later_options(fast) == plain | {"precision": "bf16", "length_buckets": 2}

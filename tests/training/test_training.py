@@ -13,7 +13,7 @@ import torch
 from demoformer.cli import main
 from demoformer.config import Config
 from demoformer.data.pairs import PairBatch, all_pairs, collate_pairs
-from demoformer.data.store import DemoDataset, read_task_file
+from demoformer.data.store import Demo, DemoDataset, read_task_file, task_file, write_task_file
 from demoformer.errors import UserError
 from demoformer.io.tensors import load_tensors
 from demoformer.policies import build_policy
@@ -24,7 +24,7 @@ from demoformer.training.adapt import make_adam, pairs_loss
 from demoformer.training.early_stopping import EarlyStopping
 from demoformer.training.finetune import finetune
 from demoformer.training.loss import batch_loss, bc_loss
-from demoformer.training.pretrain import train
+from demoformer.training.pretrain import load_tasks, train
 from demoformer.training.reptile import Reptile, reptile_step
 
 TINY = {"policy.d_model": 32, "policy.max_demo_tokens": 32}
@@ -410,3 +410,28 @@ def test_cli_train_finetune_evaluate_chain(small_data, tmp_path, capsys):
     )
     assert "pick-place-v3" in capsys.readouterr().out
     assert json.loads((ft / "eval.json").read_text())["episodes"] == 2
+
+
+def _constant_tasks(folder, tasks, value: float) -> None:
+    """Four 5-step demonstrations of each of ``tasks`` whose observations all equal ``value``."""
+    folder.mkdir(exist_ok=True)
+    for task in tasks:
+        demos = [Demo(np.full((5, 39), value, np.float32), np.zeros((5, 4), np.float32),
+                      np.zeros(5, np.float32), i, task) for i in range(4)]  # fmt: skip
+        write_task_file(task_file(folder, task), task, demos, {})
+
+
+def test_train_data_supplies_the_train_tasks_and_data_the_validation_tasks(tmp_path):
+    data, dart = tmp_path / "data", tmp_path / "dart"
+    train, validation = ["reach-v3", "button-press-v3"], ["button-press-wall-v3", "door-unlock-v3"]
+    _constant_tasks(data, train + validation, 0.0)
+    _constant_tasks(dart, train, 1.0)
+    config = tiny_config(data, tmp_path, **{"pretrain.train_data": str(dart)}).pretrain
+    tasks = load_tasks(config)
+    assert tasks.train == train and tasks.validation == validation
+    assert bool((tasks.train_data.flat_obs() == 1.0).all())
+    demos = [d for t in validation for d in tasks.validation_data.adapt[t]]
+    assert len(demos) == 4 and all((d.obs == 0.0).all() for d in demos)
+    assert bool((load_tasks(tiny_config(data).pretrain).train_data.flat_obs() == 0.0).all())
+    with pytest.raises(UserError, match="missing: no such dataset folder"):
+        load_tasks(tiny_config(data, **{"pretrain.train_data": str(tmp_path / "missing")}).pretrain)

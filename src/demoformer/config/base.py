@@ -4,6 +4,7 @@ type check run on creation, and small range checks."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from typing import Literal, get_args
 
 from demoformer.config.args import field_kind
@@ -17,6 +18,7 @@ ExpertKind = Literal["scripted", "ppo"]
 Backend = Literal["local", "ray"]
 Activation = Literal["tanh", "relu", "elu"]
 Precision = Literal["fp32", "bf16"]
+EarlyStop = Literal["none", "loo"]
 ARCHS, METHODS, STARTS = get_args(Arch), get_args(Method), get_args(Start)
 DEMO_SELECTS, EXPERT_KINDS, BACKENDS = get_args(DemoSelect), get_args(ExpertKind), get_args(Backend)
 ACTIVATIONS = get_args(Activation)
@@ -57,3 +59,10 @@ def check_types(section: object, what: str) -> None:
         if not ok or (choices and value not in choices):
             expected = f"one of {', '.join(choices)}" if choices else f"a {kind.__name__}"
             raise UserError(f"{what} {f.name} must be {expected}, got {value!r}")
+
+
+def without_defaults(values: dict, defaults: object, names: Iterable[str]) -> dict:
+    """``values`` (a section as a dict) less the fields ``names`` that hold their value in
+    ``defaults``: options added after runs were saved stay out of their ``config.json``."""
+    names = set(names)
+    return {k: v for k, v in values.items() if k not in names or v != getattr(defaults, k)}

@@ -8,6 +8,7 @@ from typing import Literal
 
 from demoformer.config.base import (
     DemoSelect,
+    EarlyStop,
     ExpertKind,
     Method,
     Precision,
@@ -34,10 +35,15 @@ class CollectConfig(Section):
     """Experts folder, for expert ppo."""
     min_expert_success: float = 0.5
     """Skip tasks whose PPO expert succeeds on fewer of its report variations."""
+    action_noise: float = 0.0
+    """Std of Gaussian noise added to the executed expert action (DART); the recorded action is
+    the expert's own clean action for the state it saw; 0: clean demonstrations."""
 
     def check(self) -> None:
         _at_least(self, 1, "num_demos")
         _at_least(self, 0, "workers")
+        if self.action_noise < 0:
+            raise UserError(f"--action-noise must be at least 0, got {self.action_noise}")
         if not 0 <= self.seed <= 999:
             raise UserError(f"--seed must be in [0, 999], got {self.seed}")
 
@@ -94,6 +100,9 @@ class PretrainConfig(Section):
     """Task spec replacing the setting's train list (required for --method single)."""
     data: str = "data"
     """Dataset folder (made by demoformer collect)."""
+    train_data: str = ""
+    """Dataset folder of the training tasks' demonstrations, e.g. noise-injected ones (empty:
+    --data); validation tasks always come from --data, clean, as a user's demonstrations are."""
     out: str = "runs/pretrain"
     """Run folder to write."""
     steps: int = 2000
@@ -125,6 +134,10 @@ class PretrainConfig(Section):
     length_buckets: int = 1
     """Decode each batch's episodes as N micro-batches of similar lengths (the same pairs and
     loss, less padding, rounding differs; 1: off, the batch padded to its longest episode)."""
+    obs_noise: float = 0.0
+    """Std of Gaussian noise added to the normalised observations of the imitated episode and of
+    the conditioning demonstration during training steps (0: off); never applied at evaluation,
+    nor in the validation fine-tuning of early stopping."""
     reptile: ReptileConfig = field(default_factory=ReptileConfig)
     """Reptile's inner loop and meta-update."""
     validation: ValidationConfig = field(default_factory=ValidationConfig)
@@ -132,6 +145,7 @@ class PretrainConfig(Section):
 
     def check(self) -> None:
         _at_least(self, 1, "steps", "batch_size", "eval_every", "length_buckets")
+        _at_least(self, 0, "obs_noise")
         if self.method == "single" and not self.tasks:
             raise UserError("--method single needs --tasks")
 
@@ -164,10 +178,19 @@ class AdaptConfig(Section):
     """Seed of the random initialisation and of the batch order."""
     device: str = "cpu"
     """cpu, cuda or auto (CUDA when available)."""
+    obs_noise: float = 0.0
+    """Std of Gaussian noise added to the normalised observations of the imitated episode and of
+    the conditioning demonstration during training steps (0: off); never applied at evaluation."""
+    early_stop: EarlyStop = "none"
+    """none: fine-tune for --steps; loo: hold each of (the first 5 of) the K demonstrations out
+    in turn, fine-tune on the others, then on all K for the step count (0, N, 2N, ... or --steps,
+    N = --eval-every) of lowest mean held-out L_bc (K = 1: --steps)."""
+    eval_every: int = 10
+    """Measure the held-out L_bc every N steps (--early-stop loo)."""
 
     def check(self) -> None:
-        _at_least(self, 1, "num_demos", "batch_size")
-        _at_least(self, 0, "steps")
+        _at_least(self, 1, "num_demos", "batch_size", "eval_every")
+        _at_least(self, 0, "steps", "obs_noise")
 
 
 @dataclass

@@ -1,9 +1,11 @@
 """Parallel, resumable collection of expert demonstrations into the dataset format.
 
 Demonstration ``i`` of a task is the expert episode on the variation of seed
-``demo_seed(collection_seed, i)``; failed episodes are counted and discarded. A task file always
-holds the successful episodes of a contiguous prefix of indices ``[0, next_index)``, so the
-result depends on the collection seed only, never on the number of workers or on interruptions.
+``demo_seed(collection_seed, i)`` (with ``action_noise``, DART: its executed actions noised from a
+generator of that seed, its recorded ones the expert's clean actions); failed episodes are
+counted and discarded. A task file always holds the successful episodes of a contiguous prefix
+of indices ``[0, next_index)``, so the result depends on the collection seed only, never on the
+number of workers or on interruptions.
 """
 
 from __future__ import annotations
@@ -80,16 +82,24 @@ def _ignore_sigint() -> None:
 
 
 def _collect_chunk(
-    task: str, collection_seed: int, start: int, stop: int, kind: str, experts_dir: str | None
+    task: str,
+    collection_seed: int,
+    start: int,
+    stop: int,
+    kind: str,
+    experts_dir: str | None,
+    action_noise: float,
 ) -> dict:
-    """Run the expert on demonstration indices ``[start, stop)`` of ``task`` (in a worker)."""
+    """Run the expert on demonstration indices ``[start, stop)`` of ``task`` (in a worker), its
+    executed actions with ``action_noise`` (DART)."""
     key = (task, kind, experts_dir)
     if key not in _WORKER_CACHE:
         _WORKER_CACHE[key] = (make_env(task), make_expert(task, kind, experts_dir))
     env, expert = _WORKER_CACHE[key]
     out = {}
     for index in range(start, stop):
-        ep = run_expert_episode(env, expert, demo_seed(collection_seed, index))
+        seed = demo_seed(collection_seed, index)
+        ep = run_expert_episode(env, expert, seed, action_noise=action_noise)
         out[index] = Demo(ep.obs, ep.actions, ep.rewards, ep.seed, task) if ep.success else None
     return out
 
@@ -175,6 +185,7 @@ def _run(
     """Keep ``workers`` processes busy with chunks of indices until every task is full."""
     inflight: dict[Future, TaskProgress] = {}
     last_flush = time.monotonic()
+    expert = (source.kind, source.experts_dir, source.action_noise)
     with ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint) as pool:
         while True:
             for p in todo:
@@ -187,7 +198,7 @@ def _run(
                     if in_progress >= deficit * 1.15 + 1:
                         break
                     stop = min(p.scheduled + CHUNK, p.max_attempts)
-                    chunk = (p.task, seed, p.scheduled, stop, source.kind, source.experts_dir)
+                    chunk = (p.task, seed, p.scheduled, stop, *expert)
                     inflight[pool.submit(_collect_chunk, *chunk)] = p
                     p.scheduled = stop
             if not inflight:

@@ -3,6 +3,7 @@ scripted policies, or learned PPO experts checked for task, observation size and
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,27 +15,38 @@ from demoformer.experts.ppo.expert_file import expert_identity, load_ppo_expert,
 
 @dataclass
 class ExpertSource:
-    """Which expert demonstrates: its kind, the experts folder (PPO) and what files record."""
+    """Which expert demonstrates: its kind, the experts folder (PPO), the std of the noise on its
+    executed actions (DART) and what files record."""
 
     kind: str = "scripted"
     experts_dir: str | None = None
     identity: dict = field(default_factory=dict)
+    action_noise: float = 0.0
 
     def attrs(self, task: str) -> dict:
-        """The dataset file attributes naming this expert for ``task``."""
+        """The dataset file attributes naming this expert for ``task`` and its action noise."""
         if self.kind == "scripted":
-            return dict(expert="metaworld.policies (scripted)", expert_kind="scripted")
-        return dict(expert_kind="ppo", **self.identity[task])
+            expert = dict(expert="metaworld.policies (scripted)", expert_kind="scripted")
+        else:
+            expert = dict(expert_kind="ppo", **self.identity[task])
+        return expert | dict(action_noise=float(self.action_noise))
 
 
 def check_same_origin(path: Path, attrs: dict, expected: dict) -> None:
     """Refuse to top up the task file at ``path`` (its ``attrs``) with demonstrations of another
-    origin than ``expected`` (the attributes a new writer would record): expert kind and id."""
+    origin than ``expected`` (the attributes a new writer would record): expert kind and id,
+    and the action noise (DART; files without it hold clean demonstrations)."""
     found = (attrs.get("expert_kind", "scripted"), attrs.get("expert_id"))
     if found != (expected["expert_kind"], expected.get("expert_id")):
         origin = attrs.get("expert")
         raise UserError(
             f"{path}: holds demonstrations of another origin ({origin}); use another --out"
+        )
+    noise, wanted = (float(a.get("action_noise", 0.0)) for a in (attrs, expected))
+    if noise != wanted:
+        raise UserError(
+            f"{path}: holds demonstrations collected with --action-noise {noise:g}, not"
+            f" {wanted:g}; use another --out"
         )
 
 
@@ -65,7 +77,7 @@ def expert_source(tasks: list[str], config: CollectConfig) -> tuple[ExpertSource
     """The expert of a collection and the tasks it collects (a PPO expert that succeeds too
     rarely is reported on stderr and its task left out)."""
     if config.expert == "scripted":
-        return ExpertSource(), tasks
+        return ExpertSource(action_noise=config.action_noise), tasks
     if not config.experts:
         raise UserError("--expert ppo needs --experts EXPERTS (from demoformer expert train)")
     source, skipped = ppo_source(tasks, Path(config.experts), config.min_expert_success)
@@ -75,4 +87,5 @@ def expert_source(tasks: list[str], config: CollectConfig) -> tuple[ExpertSource
             f" report variations (< --min-expert-success {config.min_expert_success:.0%})",
             file=sys.stderr,
         )
+    source = dataclasses.replace(source, action_noise=config.action_noise)
     return source, [t for t in tasks if t not in skipped]

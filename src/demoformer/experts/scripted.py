@@ -37,16 +37,32 @@ class ExpertEpisode:
     success: bool
 
 
-def run_expert_episode(env, expert, seed: int, max_steps: int = MAX_EPISODE_STEPS) -> ExpertEpisode:
-    """Run the expert on the variation of ``seed`` until its first success step or ``max_steps``."""
+NOISE_STREAM = 0xDA27
+"""Second word of the seed of an episode's action-noise generator, ``[seed, NOISE_STREAM]``."""
+
+
+def noisy_action(action: np.ndarray, rng: np.random.Generator, std: float) -> np.ndarray:
+    """``action`` plus N(0, std^2) noise, clipped to the action bounds [-1, 1] (DART)."""
+    noise = rng.normal(0.0, std, size=action.shape)
+    return np.clip(action + noise, -1.0, 1.0).astype(np.float32)
+
+
+def run_expert_episode(
+    env, expert, seed: int, max_steps: int = MAX_EPISODE_STEPS, action_noise: float = 0.0
+) -> ExpertEpisode:
+    """Run the expert on the variation of ``seed`` until its first success step or ``max_steps``.
+    With ``action_noise`` > 0 the executed action carries Gaussian noise of that std drawn from a
+    generator seeded by ``seed`` (DART); the recorded action is always the expert's clean one."""
     obs = reset_to_seed(env, seed)
+    rng = np.random.default_rng([seed, NOISE_STREAM]) if action_noise > 0 else None
     observations, actions, rewards = [], [], []
     success = False
     for _ in range(max_steps):
         action = expert_action(expert, obs)
         observations.append(obs)
         actions.append(action)
-        obs, reward, _, truncated, info = env.step(action)
+        executed = action if rng is None else noisy_action(action, rng, action_noise)
+        obs, reward, _, truncated, info = env.step(executed)
         obs = np.asarray(obs, np.float32)
         rewards.append(reward)
         if info["success"]:

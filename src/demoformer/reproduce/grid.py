@@ -34,16 +34,25 @@ ARM_METHODS: dict[str, str | None] = {
 """The pre-training each arm's initialisation comes from (random init has none)."""
 
 
+def dart_data(config: Config, out: str) -> str:
+    """The folder of the pre-training train tasks' noise-injected demonstrations (DART) under the
+    reproduction's ``out``; empty when ``collect.action_noise`` is 0 (clean demonstrations)."""
+    noise = config.collect.action_noise
+    return str(Path(out) / f"data-dart-{noise:g}") if noise > 0 else ""
+
+
 def pretrain_config(
     config: Config, data: str, out: str, p: Setting, method: str, arch: str, seed: int
 ) -> Config:
-    """The configuration of one pre-training unit on the (trimmed) setting ``p``."""
+    """The configuration of one pre-training unit on the (trimmed) setting ``p`` (its train
+    tasks read from the noise-injected demonstrations when ``collect.action_noise`` > 0)."""
     run = pretrain_dir(Path(out), p.name, method, arch, seed)
+    train_data = dart_data(config, out)
     return override(config, {
         "pretrain.method": method, "policy.arch": arch, "pretrain.data": data,
         "pretrain.setting": p.name, "pretrain.out": str(run), "pretrain.seed": seed,
         "pretrain.tasks": ",".join(p.train) if config.grid.train_tasks else "",
-        "pretrain.resume": True,
+        "pretrain.resume": True, **({"pretrain.train_data": train_data} if train_data else {}),
     })  # fmt: skip
 
 

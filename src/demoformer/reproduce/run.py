@@ -23,11 +23,12 @@ from demoformer.errors import UserError
 from demoformer.io.atomic import read_json, write_bytes_atomic, write_json
 from demoformer.io.lock import folder_lock
 from demoformer.io.platform import package_versions
-from demoformer.reproduce.grid import grid, run_cell
+from demoformer.reproduce.grid import dart_data, grid, run_cell
 from demoformer.reproduce.profiles import plan
 from demoformer.reproduce.report import write_report
 from demoformer.reproduce.results import COLUMNS, META_FILE, RESULTS_FILE
-from demoformer.training.pretrain import without_default_speed_options
+from demoformer.training.finetune import without_default_adapt_options
+from demoformer.training.pretrain import without_default_later_options
 
 WHERE = ("parallel",)
 """Sections that say where units run, not what they compute: a resumed reproduction may change
@@ -45,25 +46,35 @@ def write_results(path: Path, rows: list[dict]) -> None:
 
 
 def _what(tree: dict) -> dict:
-    """The resolved tree less the sections that only say where units run, and the data folder."""
+    """The resolved tree less the sections that only say where units run, the data folder, and
+    the options added later that are at their defaults (so older reproductions still resume)."""
     tree = {k: dict(v) for k, v in tree.items()}
     for section in WHERE:
         del tree[section]
     del tree["grid"]["data"]
-    tree["pretrain"] = without_default_speed_options(tree["pretrain"])
+    tree["pretrain"] = without_default_later_options(tree["pretrain"])
+    tree["adapt"] = without_default_adapt_options(tree["adapt"])
+    if not tree["collect"].get("action_noise"):
+        tree["collect"].pop("action_noise", None)
     return tree
 
 
-def _collect_all(config: Config, data: Path, workers: int) -> None:
-    """Collect what the grid reads: the pre-training tasks' demonstrations (at least max K)
-    and max K of each task that is only tested."""
+def _collect_all(config: Config, data: Path, dart: str, workers: int) -> None:
+    """Collect what the grid reads: the pre-training tasks' clean demonstrations (at least
+    max K) and max K of each task that is only tested, into ``data``; with
+    ``collect.action_noise``, the train tasks' noise-injected ones too, into ``dart``."""
     plans = plan(config)
     pretraining = sorted({t for p in plans for t in (*p.train, *p.validation)})
     test_only = sorted({t for p in plans for t in p.test} - set(pretraining))
     max_k = max(map(int, config.grid.values("ks")))
-    for tasks, count in ((pretraining, max(config.collect.num_demos, max_k)), (test_only, max_k)):
+    clean = dataclasses.replace(config.collect, action_noise=0.0)
+    count = max(config.collect.num_demos, max_k)
+    for tasks, n in ((pretraining, count), (test_only, max_k)):
         if tasks:
-            collect(tasks, data, config.collect, num_demos=count, workers=workers)
+            collect(tasks, data, clean, num_demos=n, workers=workers)
+    if dart:
+        train = sorted({t for p in plans for t in p.train})
+        collect(train, Path(dart), config.collect, num_demos=count, workers=workers)
     missing = [t for t in (*pretraining, *test_only) if not task_file(data, t).exists()]
     if missing:
         raise UserError(
@@ -97,7 +108,7 @@ def _reproduce(out: Path, config: Config, profile_name: str) -> Path:
     parallel = config.parallel
     workers = parallel.workers or os.cpu_count() or 1
     data = Path(config.grid.data) if config.grid.data else out / "data"
-    _collect_all(config, data, workers)
+    _collect_all(config, data, dart_data(config, str(out)), workers)
     rows: dict[str, dict] = {}
 
     def record(unit: Unit, result: Any) -> None:

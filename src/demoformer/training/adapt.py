@@ -10,6 +10,7 @@ import torch
 
 from demoformer.data.pairs import PairBatch, all_pairs, collate_pairs
 from demoformer.data.store import Demo
+from demoformer.training.augment import noise_generator, noisy_loss
 from demoformer.training.loss import batch_loss
 
 
@@ -46,23 +47,31 @@ def adapt(
     lr: float,
     batch_size: int,
     grad_clip: float,
+    obs_noise: float = 0.0,
+    on_step: Callable[[int], None] | None = None,
 ) -> list[float]:
     """Fine-tune ``policy`` in place with ``steps`` Adam steps on batches of all pairs of
-    ``demos`` (a lone demo pairs with itself); returns the losses."""
+    ``demos`` (a lone demo pairs with itself); returns the losses. ``obs_noise`` > 0 adds
+    observation noise from a generator seeded by ``rng``; ``on_step(n)`` runs after step n."""
     if steps == 0:
         return []
     device = next(policy.parameters()).device
     pairs = collate_pairs(all_pairs(list(demos))).to(device)
     policy.train()
     optimizer = make_adam(policy, lr)
+    loss_fn = None
+    if obs_noise > 0:
+        loss_fn = noisy_loss(policy, obs_noise, noise_generator(device, int(rng.integers(2**62))))
     losses = []
     order = np.empty(0, dtype=np.int64)
-    for _ in range(steps):
+    for step in range(1, steps + 1):
         if len(order) < min(batch_size, len(pairs)):
             order = np.concatenate([order, rng.permutation(len(pairs))])
         take, order = order[:batch_size], order[batch_size:]
         batch = pairs.rows(torch.from_numpy(take).to(device))
-        losses.append(optimizer_step(policy, optimizer, batch, grad_clip))
+        losses.append(optimizer_step(policy, optimizer, batch, grad_clip, loss_fn))
+        if on_step:
+            on_step(step)
     policy.eval()
     return losses
 

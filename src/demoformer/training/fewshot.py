@@ -15,12 +15,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 import torch
 
 from demoformer.config import PolicyConfig
+from demoformer.config.base import EarlyStop
 from demoformer.data.imports import Episode, check_episodes
 from demoformer.data.store import Demo, normalization_stats, read_task_file, write_task_file
 from demoformer.envs.catalog import resolve_tasks
@@ -30,6 +31,7 @@ from demoformer.io.runs import RunLogger, write_config
 from demoformer.policies import DemoConditionedPolicy, build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, load_policy, save_policy
 from demoformer.training.adapt import adapt
+from demoformer.training.loo import choose_steps
 
 DEMOS_FILE = "demonstrations.hdf5"
 LOG_EVERY = 10
@@ -47,6 +49,18 @@ def as_demos(demos: Sequence[Any] | Any, task: str) -> list[Demo]:
         obs, actions = (d["obs"], d["actions"]) if isinstance(d, Mapping) else d
         episodes.append(Episode(f"demonstration {i}", obs, actions))
     return check_episodes(episodes, task)
+
+
+def check_adapt_options(steps: int, obs_noise: float, early_stop: str, eval_every: int) -> None:
+    """One-line errors for fine-tuning options out of range (the checks of ``AdaptConfig``)."""
+    if steps < 0:
+        raise UserError(f"steps must be at least 0, got {steps}")
+    if not obs_noise >= 0:
+        raise UserError(f"obs_noise must be at least 0, got {obs_noise}")
+    if early_stop not in get_args(EarlyStop):
+        raise UserError(f"early_stop must be one of {', '.join(get_args(EarlyStop))}")
+    if eval_every < 1:
+        raise UserError(f"eval_every must be at least 1, got {eval_every}")
 
 
 class FewShotPolicy:
@@ -109,21 +123,27 @@ class FewShotPolicy:
         batch_size: int = 16,
         grad_clip: float = 1.0,
         seed: int = 0,
+        obs_noise: float = 0.0,
+        early_stop: str = "none",
+        eval_every: int = 10,
     ) -> list[float]:
         """Fine-tune on all pairs of ``demos`` of ``task`` with ``steps`` Adam steps (as
-        ``demoformer finetune`` does); they become this policy's demonstrations. Returns the
-        losses."""
+        ``demoformer finetune`` does; ``early_stop="loo"``: for the step count chosen on
+        held-out demonstrations, see ``training.loo``); they become this policy's
+        demonstrations. Returns the losses."""
         task = resolve_tasks(task)[0] if task else self.task
         if task is None:
             raise UserError("adapt() needs task= (the Meta-World task the demonstrations show)")
-        if steps < 0:
-            raise UserError(f"steps must be at least 0, got {steps}")
+        check_adapt_options(steps, obs_noise, early_stop, eval_every)
         demos = as_demos(demos, task)
         if self._fresh:
             self.module.set_normalization(*normalization_stats(demos))
             self._fresh = False
-        self.losses = adapt(self.module, demos, np.random.default_rng(seed), steps=steps, lr=lr,
-                            batch_size=batch_size, grad_clip=grad_clip)  # fmt: skip
+        options = dict(lr=lr, batch_size=batch_size, grad_clip=grad_clip, obs_noise=obs_noise)
+        steps, stopping = choose_steps(self.module, demos, seed, early_stop=early_stop,
+                                       steps=steps, eval_every=eval_every, **options)  # fmt: skip
+        self.losses = adapt(self.module, demos, np.random.default_rng(seed), steps=steps,
+                            **options)  # fmt: skip
         source = self.metadata.get("run", self.metadata.get("pretrained_run"))
         method = self.metadata.get("method", self.metadata.get("pretrained_method"))
         self.metadata = {
@@ -133,6 +153,10 @@ class FewShotPolicy:
             "pretrained_method": method,
             "final_loss": self.losses[-1] if self.losses else None,
         }  # fmt: skip
+        if obs_noise:
+            self.metadata["obs_noise"] = obs_noise
+        if stopping:
+            self.metadata["early_stop"] = stopping
         self.demos, self.task = demos, task
         return self.losses
 

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import torch
 
-from demoformer.config import Config
+from demoformer.config import AdaptConfig, Config
+from demoformer.config.base import without_defaults
 from demoformer.data.store import DemoDataset
 from demoformer.envs.catalog import resolve_tasks
 from demoformer.errors import UserError
@@ -21,6 +22,15 @@ from demoformer.policies.checkpoint import MODEL_FILE
 from demoformer.training.fewshot import DEMOS_FILE, FewShotPolicy
 
 __all__ = ["DEMOS_FILE", "finetune"]
+
+LATER_ADAPT_OPTIONS = ("obs_noise", "early_stop", "eval_every")
+"""Fine-tuning fields added after runs existed: at their defaults they are left out of the
+``config.json`` files, so reproductions started before them still resume."""
+
+
+def without_default_adapt_options(adapt: dict) -> dict:
+    """The resolved ``adapt`` section less the ``LATER_ADAPT_OPTIONS`` at their defaults."""
+    return without_defaults(adapt, AdaptConfig(), LATER_ADAPT_OPTIONS)
 
 
 def finetune(config: Config) -> Path:
@@ -46,6 +56,8 @@ def finetune(config: Config) -> Path:
         policy = FewShotPolicy.from_config(config.policy)
     policy.to(cfg.device)
     policy.adapt(demos, cfg.steps, task=cfg.task, lr=cfg.lr, batch_size=cfg.batch_size,
-                 grad_clip=cfg.grad_clip, seed=cfg.seed)  # fmt: skip
+                 grad_clip=cfg.grad_clip, seed=cfg.seed, obs_noise=cfg.obs_noise,
+                 early_stop=cfg.early_stop, eval_every=cfg.eval_every)  # fmt: skip
     policy.metadata |= {"init": cfg.init, "pretrained_run": cfg.run or None}
-    return policy.save(out, {"adapt": dataclasses.asdict(cfg)}, source_data=str(cfg.data))
+    adapt = without_default_adapt_options(dataclasses.asdict(cfg))
+    return policy.save(out, {"adapt": adapt}, source_data=str(cfg.data))

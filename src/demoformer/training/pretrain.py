@@ -19,6 +19,7 @@ import torch
 from tqdm import tqdm
 
 from demoformer.config import Config, PolicyConfig, PretrainConfig
+from demoformer.config.base import without_defaults
 from demoformer.data.pairs import PackedDemos, PairSampler
 from demoformer.data.store import DemoDataset, observation_stats
 from demoformer.envs.catalog import get_setting, resolve_tasks
@@ -30,6 +31,7 @@ from demoformer.io.state import STATE_DIR, TrainingState, load_state, save_state
 from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
 from demoformer.training.adapt import make_adam, optimizer_step
+from demoformer.training.augment import noise_generator, noisy_loss
 from demoformer.training.early_stopping import EarlyStopping, ValidationData, validation_loss
 from demoformer.training.loss import TrainingLoss
 from demoformer.training.reptile import Reptile
@@ -48,13 +50,15 @@ class Tasks:
 
 
 def load_tasks(config: PretrainConfig) -> Tasks:
-    """The demonstrations of the setting's train tasks (or ``config.tasks``) and of its
-    validation tasks; test tasks are never read."""
+    """The demonstrations of the setting's train tasks (or ``config.tasks``; from
+    ``config.train_data`` when set, e.g. noise-injected ones) and of its validation tasks (from
+    ``config.data``); test tasks are never read."""
     setting = get_setting(config.setting)
     train_tasks = resolve_tasks(config.tasks) if config.tasks else list(setting.train)
     dataset = DemoDataset(config.data)
+    train_dataset = DemoDataset(config.train_data) if config.train_data else dataset
     limit = config.demos_per_task or None
-    train_data = PackedDemos.from_files({t: dataset.path(t) for t in train_tasks}, limit)
+    train_data = PackedDemos.from_files({t: train_dataset.path(t) for t in train_tasks}, limit)
     val_tasks = (
         [] if config.method == "single" else [t for t in setting.validation if t not in train_tasks]
     )
@@ -68,14 +72,16 @@ def load_tasks(config: PretrainConfig) -> Tasks:
 
 
 SPEED_OPTIONS = ("precision", "compile", "length_buckets")
-"""Fields that say how fast pre-training runs; at their defaults they are left out of the
-``config.json`` files, so runs and reproductions started before they existed still resume."""
+"""Fields that say how fast pre-training runs."""
+LATER_OPTIONS = (*SPEED_OPTIONS, "train_data", "obs_noise")
+"""Fields added after the first runs (the speed options, the train tasks' own dataset folder,
+the observation noise); at their defaults they are left out of the ``config.json`` files, so
+runs and reproductions started before they existed still resume."""
 
 
-def without_default_speed_options(pretrain: dict) -> dict:
-    """The resolved ``pretrain`` section less the speed options that are at their defaults."""
-    defaults = dataclasses.asdict(PretrainConfig())
-    return {k: v for k, v in pretrain.items() if k not in SPEED_OPTIONS or v != defaults[k]}
+def without_default_later_options(pretrain: dict) -> dict:
+    """The resolved ``pretrain`` section less the ``LATER_OPTIONS`` that are at their defaults."""
+    return without_defaults(pretrain, PretrainConfig(), LATER_OPTIONS)
 
 
 def meta_lr(config: PretrainConfig, step: int) -> float:
@@ -103,6 +109,10 @@ class Pretraining:
         self.optimizer = make_adam(self.policy, lr)
         self.loss = TrainingLoss(self.policy, config.precision, config.compile,
                                  config.length_buckets)  # fmt: skip
+        self.noise = None
+        if config.obs_noise > 0:
+            self.noise = noise_generator(self.device, config.seed)
+            self.loss = noisy_loss(self.policy, config.obs_noise, self.noise, self.loss)
         self.reptile = None
         if config.method == "reptile":
             self.reptile = Reptile(self.policy, self.optimizer, reptile.inner_steps,
@@ -118,6 +128,8 @@ class Pretraining:
         """Continue from a saved state: weights, Adam's moments, best weights, RNGs, counters."""
         self.policy.load_state_dict(saved.group("model"))
         saved.restore(optimizer=self.optimizer, rng=self.rng)
+        if self.noise is not None:
+            self.noise.set_state(saved.group("noise")["state"])
         best = {k: v.to(self.device) for k, v in saved.group("best").items()}
         self.stopper.load_json(saved.info["early_stopping"], best or None)
         self.step, self.log_offset = saved.info["step"], saved.info["metrics_offset"]
@@ -127,7 +139,7 @@ class Pretraining:
 
     def resolved_config(self) -> dict:
         """The run's ``config.json``: its sections, fully resolved, and the tasks it reads."""
-        pretrain = without_default_speed_options(dataclasses.asdict(self.config))
+        pretrain = without_default_later_options(dataclasses.asdict(self.config))
         del pretrain["resume"]
         tasks = dict(train_tasks=self.tasks.train, validation_tasks=self.tasks.validation)
         return dict(pretrain=pretrain, policy=self.policy_config.to_dict(), kind="pretrain") | tasks
@@ -153,7 +165,10 @@ class Pretraining:
         ]
 
     def validate(self) -> None:
-        """Fine-tune a copy on each validation task, keep the best weights by held-out L_bc."""
+        """Fine-tune a copy on each validation task, keep the best weights by held-out L_bc.
+        The validation fine-tuning takes no observation noise: it is the fixed yardstick of
+        early stopping (its own steps and lr, not the ``adapt`` section, which pre-training does
+        not read), so every validation measures the weights alone."""
         if not self.tasks.validation:
             return
         val = self.config.validation
@@ -173,6 +188,8 @@ class Pretraining:
         groups = {"model": self.policy.state_dict()}
         if self.stopper.best_weights is not None:
             groups["best"] = self.stopper.best_weights
+        if self.noise is not None:
+            groups["noise"] = {"state": self.noise.get_state()}
         info = dict(step=self.step, finished=finished, early_stopping=self.stopper.to_json(),
                     metrics_offset=self.logger.offset)  # fmt: skip
         save_state(self.out, groups, info, optimizer=self.optimizer, rng=self.rng)
@@ -207,12 +224,15 @@ class Pretraining:
         self.logger.log({"step": self.step, "event": "done", "best_step": stopper.best_step,
                          "best_val_loss": stopper.best_loss if tasks.validation else None,
                          "stopped_early": stopper.should_stop})  # fmt: skip
-        save_policy(self.out, self.policy, {
+        meta = {
             "kind": "pretrain", "method": self.config.method, "setting": tasks.setting,
             "train_tasks": tasks.train, "validation_tasks": tasks.validation,
             "best_step": stopper.best_step, "steps": self.step,
             "data": str(Path(self.config.data).resolve()), "seed": self.config.seed,
-        })  # fmt: skip
+        }  # fmt: skip
+        if self.config.train_data:
+            meta["train_data"] = str(Path(self.config.train_data).resolve())
+        save_policy(self.out, self.policy, meta)
         self.checkpoint(finished=True)
         self.logger.close()
 
