@@ -15,8 +15,9 @@ from collections import defaultdict
 from pathlib import Path
 
 from demoformer.config.args import parse_sets
-from demoformer.data.collect import collect
+from demoformer.reproduce.grid import dart_data
 from demoformer.reproduce.profiles import build_config, plan
+from demoformer.reproduce.run import collect_grid_data
 from demoformer.reproduce.studies import run_study, study_units
 
 
@@ -32,17 +33,16 @@ def main() -> None:
     parser.add_argument("--data", default="", help="dataset folder (default: OUT/data)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     args = parser.parse_args()
-    sizes = {"grid.settings": args.setting, "eval.episodes": args.episodes, "eval.max_steps": 500}
+    sizes = {"grid.settings": args.setting, "grid.test_tasks": 2, "grid.ks": args.ks,
+             "eval.episodes": args.episodes, "eval.max_steps": 500}  # fmt: skip
     config = build_config("quick", sizes, parse_sets(args.set))
     setting = plan(config)[0]
     init, arch = args.arm.split(":")
     data = args.data or str(Path(args.out) / "data")
-    tasks = (*setting.validation, *setting.test[:2])
-    pretraining = (*setting.train, *setting.validation)
+    collect_grid_data(config, Path(data), dart_data(config, args.out), args.workers)
     seeds = [int(s) for s in args.seeds.split(",")]
     ks = [int(k) for k in args.ks.split(",")]
-    collect(list(pretraining), Path(data), config.collect)
-    collect(list(setting.test[:2]), Path(data), config.collect, num_demos=max(ks))
+    tasks = (*setting.validation, *setting.test)
     units = study_units(config, data, args.out, setting, (init, arch), seeds, ks, tasks)
     means = defaultdict(list)
     for row in run_study(units, args.workers, desc="levers"):

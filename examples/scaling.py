@@ -21,12 +21,13 @@ import json
 from pathlib import Path
 from typing import Any
 
-from demoformer.config.args import parse_sets
-from demoformer.data.collect import collect
+from demoformer.config.args import override, parse_sets
 from demoformer.io.atomic import write_json
 from demoformer.policies import build_policy
+from demoformer.reproduce.grid import dart_data
 from demoformer.reproduce.profiles import build_config, plan
 from demoformer.reproduce.results import pretrain_dir
+from demoformer.reproduce.run import collect_grid_data
 from demoformer.reproduce.studies import pooled_success, pretrain_summary, run_study, study_units
 
 
@@ -81,19 +82,19 @@ def main() -> None:
     axes = args.axes.split(",")
     seeds = [int(s) for s in args.seeds.split(",")]
     sizes = {"grid.settings": args.settings, "eval.episodes": args.episodes, "eval.max_steps": 500}
-    config = build_config("quick", sizes, BASE, parse_sets(args.set))
+    sets = parse_sets(args.set)
+    config = build_config("quick", sizes, BASE, sets)
     data = str(args.out / "data")
     most = max(AXES["demos"]) if "demos" in axes else UNIT["demos"]
-    settings = plan(config)
-    train = sorted({t for s in settings for t in s.train})
-    validation = sorted({t for s in settings for t in s.validation})
-    collect(train, Path(data), config.collect, num_demos=most)
-    collect(validation, Path(data), config.collect)
+    gathering = override(config, {"collect.num_demos": most, "grid.ks": str(args.k)})
+    dart = dart_data(config, str(args.out))  # every variant pre-trains on the same noisy data
+    collect_grid_data(gathering, Path(data), dart, args.workers, tested=False)
 
     points = {(a, v): variant_name(a, v) for a in axes for v in AXES[a]}
     units, where = {}, {}
     for (axis, value), name in points.items():
-        variant = build_config("quick", sizes, BASE, AXES[axis][value], parse_sets(args.set))
+        shared = {"pretrain.train_data": dart} if dart else {}
+        variant = build_config("quick", sizes, BASE, AXES[axis][value], sets, shared)
         out = str(args.out / name)
         for setting in plan(variant):
             for method in args.methods.split(","):

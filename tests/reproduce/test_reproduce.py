@@ -174,7 +174,7 @@ def test_action_noise_collects_and_pretrains_the_train_tasks_from_their_own_fold
     monkeypatch.setattr(run_module, "task_file", lambda data, task: tmp_path)  # all "present"
     config = smoke(tmp_path / "data", workers=1).override({"collect.action_noise": 0.2})
     dart = tmp_path / "out" / "data-dart-0.2"
-    run_module._collect_all(config, tmp_path / "data", str(dart), 1)
+    run_module.collect_grid_data(config, tmp_path / "data", str(dart), 1)
     p = plan(config)[0]
     assert [(Path(o), n) for _, o, n in calls] == [(tmp_path / "data", 0.0)] * 2 + [(dart, 0.2)]
     assert calls[2][0] == sorted(p.train) and set(calls[0][0]) == {*p.train, *p.validation}

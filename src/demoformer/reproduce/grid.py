@@ -45,9 +45,10 @@ def pretrain_config(
     config: Config, data: str, out: str, p: Setting, method: str, arch: str, seed: int
 ) -> Config:
     """The configuration of one pre-training unit on the (trimmed) setting ``p`` (its train
-    tasks read from the noise-injected demonstrations when ``collect.action_noise`` > 0)."""
+    tasks read from ``pretrain.train_data`` when set, else from the noise-injected
+    demonstrations under ``out`` when ``collect.action_noise`` > 0)."""
     run = pretrain_dir(Path(out), p.name, method, arch, seed)
-    train_data = dart_data(config, out)
+    train_data = config.pretrain.train_data or dart_data(config, out)
     return override(config, {
         "pretrain.method": method, "policy.arch": arch, "pretrain.data": data,
         "pretrain.setting": p.name, "pretrain.out": str(run), "pretrain.seed": seed,

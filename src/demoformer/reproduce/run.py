@@ -59,13 +59,16 @@ def _what(tree: dict) -> dict:
     return tree
 
 
-def _collect_all(config: Config, data: Path, dart: str, workers: int) -> None:
+def collect_grid_data(
+    config: Config, data: Path, dart: str, workers: int, tested: bool = True
+) -> None:
     """Collect what the grid reads: the pre-training tasks' clean demonstrations (at least
-    max K) and max K of each task that is only tested, into ``data``; with
-    ``collect.action_noise``, the train tasks' noise-injected ones too, into ``dart``."""
+    max K) and max K of each task that is only tested (unless ``tested`` is False: studies of
+    validation tasks), into ``data``; with ``collect.action_noise``, the train tasks'
+    noise-injected ones too, into ``dart``."""
     plans = plan(config)
     pretraining = sorted({t for p in plans for t in (*p.train, *p.validation)})
-    test_only = sorted({t for p in plans for t in p.test} - set(pretraining))
+    test_only = sorted({t for p in plans for t in p.test if tested} - set(pretraining))
     max_k = max(map(int, config.grid.values("ks")))
     clean = dataclasses.replace(config.collect, action_noise=0.0)
     count = max(config.collect.num_demos, max_k)
@@ -108,7 +111,7 @@ def _reproduce(out: Path, config: Config, profile_name: str) -> Path:
     parallel = config.parallel
     workers = parallel.workers or os.cpu_count() or 1
     data = Path(config.grid.data) if config.grid.data else out / "data"
-    _collect_all(config, data, dart_data(config, str(out)), workers)
+    collect_grid_data(config, data, dart_data(config, str(out)), workers)
     rows: dict[str, dict] = {}
 
     def record(unit: Unit, result: Any) -> None:
