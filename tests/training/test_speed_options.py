@@ -21,15 +21,6 @@ from demoformer.training.pretrain import LATER_OPTIONS, without_default_later_op
 POLICY = PolicyConfig(d_model=16, n_heads=2, d_ff=32, max_demo_tokens=8)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """One torch thread, as the reproduction trains (tiny tensors only wait for a second)."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 def toy_tasks(seed: int = 0, tasks: int = 2, demos: int = 5) -> dict[str, list[Demo]]:
     """Demonstrations of 5-25 steps whose actions are a fixed function of the observation, one
     function a task (so there is something to learn)."""

@@ -35,15 +35,6 @@ TASKS = ("reach-v3", "button-press-v3", "button-press-wall-v3", "door-unlock-v3"
 TINY = {"policy.d_model": 16, "policy.n_heads": 2, "policy.d_ff": 32, "policy.max_demo_tokens": 8}
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """One torch thread: equal runs give equal bits."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
-
-
 def toy_demos(seed: int, count: int = 4, task: str = "push-v3") -> list[Demo]:
     """Demonstrations of 5-15 steps whose actions are one fixed function of the observation."""
     rng = np.random.default_rng(seed)

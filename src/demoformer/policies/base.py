@@ -63,8 +63,9 @@ def subsample_demo(
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Keep at most ``max_tokens`` evenly spaced valid steps of each demonstration (0 = all).
 
-    Each row keeps its first and last valid step; the kept steps are packed at the front of the
-    row (in time order) and the returned mask marks them.
+    Each row keeps its first and last valid step (only its first when ``max_tokens`` is 1);
+    the kept steps are packed at the front of the row (in time order) and the returned mask
+    marks them.
     """
     if max_tokens <= 0 or demo_mask.shape[1] <= max_tokens:
         return demo_obs, demo_actions, demo_mask
