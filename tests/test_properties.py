@@ -102,6 +102,20 @@ def test_seed_ranges_are_disjoint_and_one_to_one(s1, i1, s2, i2):
     assert max(report) < seeds.IMPORTED_SEED_BASE <= seeds.imported_seed(i2) < seeds.SEED_LIMIT
 
 
+@FAST
+@given(stage_seed, index, st.integers(1, 10_000))
+def test_validation_seeds_are_disjoint_from_every_other_range(s, i, episodes):
+    validation = seeds.validation_seeds(episodes)
+    assert validation == seeds.validation_seeds(episodes + 1)[:episodes]  # fixed, not drawn
+    others = {seeds.demo_seed(s, i), seeds.eval_seed(s, i), seeds.expert_train_seed(s) + i,
+              *seeds.expert_selection_seeds(episodes), *seeds.expert_report_seeds(episodes),
+              seeds.imported_seed(i)}  # fmt: skip
+    assert len(set(validation)) == episodes and not set(validation) & others
+    assert max(seeds.expert_selection_seeds(episodes)) < min(validation)
+    assert max(validation) < seeds.EXPERT_REPORT_SEED_BASE
+    assert not any(seeds.is_eval_seed(v) for v in validation)
+
+
 INT_KEYS = sorted(k for k, (cls, name) in keys(Config).items() if field_kind(cls, name)[0] is int)
 
 

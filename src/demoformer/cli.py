@@ -110,9 +110,12 @@ def cmd_train(p: argparse.ArgumentParser) -> None:
     config_options(p, [*sections, ("policy", "")], preset=True)
 
     def run(args) -> None:
+        from demoformer.evaluation.validation import success_validator
         from demoformer.training.pretrain import train
 
-        print(f"pre-trained run written to {train(resolved_config(args))}")
+        config = resolved_config(args)
+        out = train(config, validation_success=success_validator(config))
+        print(f"pre-trained run written to {out}")
 
     p.set_defaults(handler=run)
 

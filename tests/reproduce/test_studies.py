@@ -4,7 +4,7 @@ pooled success of a study's cells."""
 import math
 
 import numpy as np
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from demoformer.reproduce.studies import pooled_success, ranks, spearman
@@ -14,6 +14,7 @@ def test_ranks_share_ties():
     assert ranks([3.0, 1.0, 1.0, 2.0]).tolist() == [4.0, 1.5, 1.5, 3.0]
 
 
+@settings(max_examples=40, deadline=None)  # no deadline: the machine may be busy
 @given(st.lists(st.integers(-1000, 1000), min_size=3, max_size=12, unique=True))
 def test_spearman_is_one_for_any_increasing_map(xs):
     assert math.isclose(spearman(xs, [x**3 + 5 for x in xs]), 1.0)

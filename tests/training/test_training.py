@@ -3,6 +3,7 @@ leakage) and fine-tuning on K demonstrations."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -24,8 +25,9 @@ from demoformer.training.adapt import make_adam, pairs_loss
 from demoformer.training.early_stopping import EarlyStopping
 from demoformer.training.finetune import finetune
 from demoformer.training.loss import batch_loss, bc_loss
-from demoformer.training.pretrain import load_tasks, train
+from demoformer.training.pretrain import train
 from demoformer.training.reptile import Reptile, reptile_step
+from demoformer.training.tasks import load_tasks
 
 TINY = {"policy.d_model": 32, "policy.max_demo_tokens": 32}
 
@@ -228,6 +230,48 @@ def test_validation_curve_and_best_step_are_logged(small_data, tmp_path):
     best = min(vals, key=lambda r: r["val_loss"])
     _, meta = load_policy(tmp_path / "run")
     assert meta["best_step"] == best["step"] == records[-1]["best_step"]
+
+
+@pytest.mark.sim
+def test_train_early_stops_on_simulated_validation_success(small_data, tmp_path):
+    out = tmp_path / "run"
+    sets = {**TINY, "pretrain.steps": 20, "pretrain.eval_every": 10}
+    argv = ["train", "--method", "multitask", "--setting", "reach-to-pick-place", "--tasks",
+            "reach-v3,button-press-v3", "--data", str(small_data), "--out", str(out),
+            "--val-demos", "2", "--val-heldout", "2", "--val-steps", "2", "--batch-size", "8",
+            "--val-criterion", "success", "--val-episodes", "2", "--val-max-steps", "15",
+            *[a for k, v in sets.items() for a in ("--set", f"{k}={v}")]]  # fmt: skip
+    assert main(argv) == 0
+    records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    vals = [r for r in records if "val_loss" in r]
+    assert [r["step"] for r in vals] == [10, 20]
+    for r in vals:
+        per_task = r["val_success_per_task"]
+        assert set(per_task) == {"button-press-wall-v3", "door-unlock-v3"}
+        assert all(v in (0.0, 0.5, 1.0) for v in per_task.values())  # 2 episodes a task
+        assert r["val_success"] == sum(per_task.values()) / 2
+    best = max(vals, key=lambda r: (r["val_success"], -r["val_loss"]))
+    assert records[-1]["best_step"] == best["step"]
+    assert records[-1]["best_val_success"] == best["val_success"]
+    saved = json.loads((out / "config.json").read_text())["pretrain"]["validation"]
+    assert (saved["criterion"], saved["episodes"], saved["max_steps"]) == ("success", 2, 15)
+
+
+@pytest.mark.sim
+def test_success_validator_is_deterministic_and_leaves_torch_random_state(small_data):
+    from demoformer.evaluation.validation import success_validator
+
+    config = Config().override({"pretrain.validation.episodes": 3,
+                                "pretrain.validation.max_steps": 10, **TINY})  # fmt: skip
+    demos = DemoDataset(small_data).demos("door-unlock-v3", 2)
+    torch.manual_seed(0)
+    policy = build_policy(dataclasses.replace(config.policy, dropout=0.5))
+    policy.set_normalization(np.zeros(39), np.ones(39))
+    state = torch.get_rng_state()  # training's stream: validation must not draw from it
+    success = success_validator(config)
+    rates = [success(policy, "door-unlock-v3", demos) for _ in range(2)]
+    assert rates[0] == rates[1] and rates[0] in (0.0, 1 / 3, 2 / 3, 1.0)
+    assert torch.equal(torch.get_rng_state(), state)
 
 
 class Interrupt(Exception):

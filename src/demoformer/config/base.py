@@ -19,6 +19,7 @@ Backend = Literal["local", "ray"]
 Activation = Literal["tanh", "relu", "elu"]
 Precision = Literal["fp32", "bf16"]
 EarlyStop = Literal["none", "loo"]
+ValidationCriterion = Literal["loss", "success"]
 ARCHS, METHODS, STARTS = get_args(Arch), get_args(Method), get_args(Start)
 DEMO_SELECTS, EXPERT_KINDS, BACKENDS = get_args(DemoSelect), get_args(ExpertKind), get_args(Backend)
 ACTIVATIONS = get_args(Activation)

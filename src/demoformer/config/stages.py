@@ -14,6 +14,7 @@ from demoformer.config.base import (
     Precision,
     Section,
     Start,
+    ValidationCriterion,
     _at_least,
 )
 from demoformer.errors import UserError
@@ -83,9 +84,19 @@ class ValidationConfig(Section):
     """Fine-tuning Adam steps per validation task."""
     lr: float = 1e-3
     """Fine-tuning learning rate of the validation tasks."""
+    criterion: ValidationCriterion = "loss"
+    """loss: the summed held-out L_bc selects; success: the mean closed-loop success of the
+    fine-tuned copies in simulation (ties broken by the L_bc), conditioned on their --val-demos
+    as evaluation does."""
+    episodes: int = 20
+    """Simulated episodes per validation task when criterion is success."""
+    max_steps: int = 250
+    """Step limit per validation episode when criterion is success (as eval's max_steps)."""
 
     def check(self) -> None:
-        _at_least(self, 1, "demos", "heldout")
+        _at_least(self, 1, "demos", "heldout", "episodes", "max_steps")
+        if self.max_steps > 500:
+            raise UserError(f"--val-max-steps must be in [1, 500], got {self.max_steps}")
 
 
 @dataclass

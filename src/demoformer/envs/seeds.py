@@ -8,6 +8,9 @@ stages never overlap (no leakage between demonstrations and evaluation).
   ``EXPERT_TRAIN_SEED_BASE + seed * SEED_STRIDE``, and two fixed sets, for picking the best
   checkpoint (``EXPERT_SELECT_SEED_BASE + i``) and for its reported success
   (``EXPERT_REPORT_SEED_BASE + i``), never seen by the imitation learner;
+* validation episodes of early stopping on success (``--val-criterion success``): one fixed
+  set, ``VALIDATION_SEED_BASE + episode``, the same at every validation (between the experts'
+  selection and report ranges, so never a demonstration's, an evaluation's or an expert's);
 * imported demonstrations (``demoformer import``) without seeds of their own:
   ``IMPORTED_SEED_BASE + index``, labels only (their variation is unknown).
 """
@@ -19,6 +22,7 @@ DEMO_SEED_BASE = 0
 EVAL_SEED_BASE = 1_000_000_000
 EXPERT_TRAIN_SEED_BASE = 2_000_000_000
 EXPERT_SELECT_SEED_BASE = 3_000_000_000
+VALIDATION_SEED_BASE = 3_250_000_000
 EXPERT_REPORT_SEED_BASE = 3_500_000_000
 IMPORTED_SEED_BASE = 4_000_000_000
 SEED_LIMIT = 2**32
@@ -47,6 +51,11 @@ def expert_selection_seeds(episodes: int) -> list[int]:
 def expert_report_seeds(episodes: int) -> list[int]:
     """The fixed variations of a PPO expert's reported success (disjoint from selection's)."""
     return [EXPERT_REPORT_SEED_BASE + i for i in range(episodes)]
+
+
+def validation_seeds(episodes: int) -> list[int]:
+    """The fixed variations of the validation episodes of early stopping on success."""
+    return [VALIDATION_SEED_BASE + i for i in range(episodes)]
 
 
 def imported_seed(index: int) -> int:

@@ -1,3 +1,4 @@
 """Evaluation in simulation: the rollout loop at the bottom (``rollout``), a fine-tuned run
 folder (``finetuned``), parallel workers (``workers``), videos (``video``), ``evaluate`` itself,
-and the Meta-World ``Agent`` adapter (``agent``)."""
+the Meta-World ``Agent`` adapter (``agent``), and the validation tasks' success that pre-training
+can early-stop on (``validation``)."""

@@ -18,6 +18,7 @@ from demoformer.config import Config
 from demoformer.config.args import override
 from demoformer.envs.catalog import Setting
 from demoformer.evaluation.evaluate import RESULT_FILE, evaluate
+from demoformer.evaluation.validation import success_validator
 from demoformer.io.atomic import read_json
 from demoformer.policies.checkpoint import MODEL_FILE
 from demoformer.reproduce.profiles import plan
@@ -76,7 +77,9 @@ def cell_config(
 def run_pretrain(config: Config, *unit) -> str:
     """One pre-training unit (resumed if it was interrupted, skipped if finished)."""
     torch.set_num_threads(1)
-    return str(train(pretrain_config(config, *unit), progress_bar=False))
+    unit_config = pretrain_config(config, *unit)
+    success = success_validator(unit_config)
+    return str(train(unit_config, progress_bar=False, validation_success=success))
 
 
 def run_cell(config: Config, *unit) -> dict:

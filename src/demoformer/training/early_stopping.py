@@ -1,10 +1,15 @@
 """Early stopping on validation tasks, shared by Reptile and multi-task pre-training: fine-tune a
 copy of the weights on each validation task (as at test time), measure L_bc on held-out pairs,
-keep the best weights by the sum over tasks, stop after ``patience`` evaluations without gain."""
+keep the best weights by the sum over tasks, stop after ``patience`` evaluations without gain.
+
+With the ``success`` criterion, each fine-tuned copy is also rolled out in simulation (a
+``SuccessFn`` that the caller supplies: training does not import evaluation), and the best
+weights are those of the highest mean success, ties broken by the lower summed L_bc."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +35,31 @@ class ValidationData:
         )
 
 
+SuccessFn = Callable[[torch.nn.Module, str, list[Demo]], float]
+"""(adapted policy, task, its adaptation demonstrations) -> closed-loop success rate in [0, 1]."""
+
+
+def validation_measures(
+    weights: dict[str, torch.Tensor],
+    scratch: torch.nn.Module,
+    data: ValidationData,
+    seed: int,
+    success: SuccessFn | None = None,
+    **adapt_options,
+) -> tuple[dict[str, float], dict[str, float]]:
+    """Held-out L_bc per validation task after adapting a copy of ``weights`` to it (``adapt``
+    with ``adapt_options``: steps, lr, batch_size, grad_clip), and the copy's ``success`` per
+    task (empty without ``success``)."""
+    losses, successes = {}, {}
+    for i, task in enumerate(sorted(data.adapt)):
+        scratch.load_state_dict(weights)
+        adapt(scratch, data.adapt[task], np.random.default_rng([seed, i]), **adapt_options)
+        losses[task] = pairs_loss(scratch, heldout_pairs(data.adapt[task], data.heldout[task]))
+        if success is not None:
+            successes[task] = float(success(scratch, task, data.adapt[task]))
+    return losses, successes
+
+
 def validation_loss(
     weights: dict[str, torch.Tensor],
     scratch: torch.nn.Module,
@@ -37,33 +67,47 @@ def validation_loss(
     seed: int,
     **adapt_options,
 ) -> dict[str, float]:
-    """Held-out L_bc per validation task after adapting a copy of ``weights`` to it (``adapt``
-    with ``adapt_options``: steps, lr, batch_size, grad_clip)."""
-    losses = {}
-    for i, task in enumerate(sorted(data.adapt)):
-        scratch.load_state_dict(weights)
-        adapt(scratch, data.adapt[task], np.random.default_rng([seed, i]), **adapt_options)
-        losses[task] = pairs_loss(scratch, heldout_pairs(data.adapt[task], data.heldout[task]))
-    return losses
+    """Held-out L_bc per validation task after adapting a copy of ``weights`` to it."""
+    return validation_measures(weights, scratch, data, seed, **adapt_options)[0]
 
 
 @dataclass
 class EarlyStopping:
-    """Keeps the best weights seen and counts evaluations without improvement."""
+    """Keeps the best weights seen and counts evaluations without improvement: by the loss
+    (``criterion`` loss), or by the success, ties broken by the loss (``criterion`` success,
+    the tuple (-success, loss) is minimised)."""
 
     patience: int
+    criterion: str = "loss"
     best_loss: float = math.inf
+    best_success: float = -math.inf
     best_step: int = -1
     bad_evaluations: int = 0
     history: list[dict] = field(default_factory=list)
     best_weights: dict[str, torch.Tensor] | None = None
 
-    def update(self, step: int, loss: float, weights: dict[str, torch.Tensor]) -> bool:
-        """Record an evaluation; keep a copy of ``weights`` if it is the best so far."""
-        improved = loss < self.best_loss
-        self.history.append({"step": step, "val_loss": loss, "best": improved})
+    def improves(self, loss: float, success: float | None) -> bool:
+        """Whether an evaluation of ``loss`` (and ``success``) beats the best so far."""
+        if self.criterion == "loss":
+            return loss < self.best_loss
+        return (-success, loss) < (-self.best_success, self.best_loss)
+
+    def update(
+        self,
+        step: int,
+        loss: float,
+        weights: dict[str, torch.Tensor],
+        success: float | None = None,
+    ) -> bool:
+        """Record an evaluation (its ``success`` too, needed by the success criterion); keep a
+        copy of ``weights`` if it is the best so far."""
+        improved = self.improves(loss, success)
+        record = {"step": step, "val_loss": loss, "best": improved}
+        self.history.append(record if success is None else record | {"val_success": success})
         if improved:
             self.best_loss, self.best_step, self.bad_evaluations = loss, step, 0
+            if success is not None:
+                self.best_success = success
             self.best_weights = {k: v.detach().clone() for k, v in weights.items()}
         else:
             self.bad_evaluations += 1
@@ -76,15 +120,17 @@ class EarlyStopping:
 
     def to_json(self) -> dict:
         """The counters and curve (the best weights are saved as tensors beside them)."""
-        return dict(
+        state = dict(
             best_loss=self.best_loss,
             best_step=self.best_step,
             bad_evaluations=self.bad_evaluations,
             history=self.history,
         )
+        return state if self.criterion == "loss" else state | {"best_success": self.best_success}
 
     def load_json(self, state: dict, best_weights: dict[str, torch.Tensor] | None) -> None:
         """Restore what ``to_json`` wrote, and the best weights."""
         self.best_loss, self.best_step = float(state["best_loss"]), int(state["best_step"])
         self.bad_evaluations, self.history = int(state["bad_evaluations"]), state["history"]
+        self.best_success = float(state.get("best_success", -math.inf))
         self.best_weights = best_weights

@@ -5,24 +5,24 @@ validation tasks; resumable from the last checkpoint with the same result.
 ``train`` reads the ``pretrain`` section (with its ``reptile`` and ``validation`` parts) and the
 ``policy`` section of the configuration tree, and runs the steps of ``Pretraining`` in order:
 load the tasks' demonstrations, build the policy and its optimiser, restore a saved state, then
-alternate training steps with validation and checkpoints, and save the best weights.
+alternate training steps with validation and checkpoints, and save the best weights. Early
+stopping on closed-loop success (``validation.criterion`` success) needs a ``SuccessFn`` from the
+caller (``demoformer.evaluation.validation.success_validator``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from demoformer.config import Config, PolicyConfig, PretrainConfig
+from demoformer.config import Config, PolicyConfig, PretrainConfig, ValidationConfig
 from demoformer.config.base import without_defaults
-from demoformer.data.pairs import PackedDemos, PairSampler
-from demoformer.data.store import DemoDataset, observation_stats
-from demoformer.envs.catalog import get_setting, resolve_tasks
+from demoformer.data.pairs import PairSampler
+from demoformer.data.store import observation_stats
 from demoformer.errors import UserError
 from demoformer.io.lock import folder_lock
 from demoformer.io.platform import resolve_device
@@ -32,44 +32,14 @@ from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
 from demoformer.training.adapt import make_adam, optimizer_step
 from demoformer.training.augment import noise_generator, noisy_loss
-from demoformer.training.early_stopping import EarlyStopping, ValidationData, validation_loss
+from demoformer.training.early_stopping import (
+    EarlyStopping,
+    SuccessFn,
+    validation_measures,
+)
 from demoformer.training.loss import TrainingLoss
 from demoformer.training.reptile import Reptile
-
-
-@dataclass
-class Tasks:
-    """What a pre-training reads: its setting, the train tasks' demonstrations and the
-    validation tasks' adaptation and held-out demonstrations."""
-
-    setting: str
-    train: list[str]
-    validation: list[str]
-    train_data: PackedDemos
-    validation_data: ValidationData
-
-
-def load_tasks(config: PretrainConfig) -> Tasks:
-    """The demonstrations of the setting's train tasks (or ``config.tasks``; from
-    ``config.train_data`` when set, e.g. noise-injected ones) and of its validation tasks (from
-    ``config.data``); test tasks are never read."""
-    setting = get_setting(config.setting)
-    train_tasks = resolve_tasks(config.tasks) if config.tasks else list(setting.train)
-    dataset = DemoDataset(config.data)
-    train_dataset = DemoDataset(config.train_data) if config.train_data else dataset
-    limit = config.demos_per_task or None
-    train_data = PackedDemos.from_files({t: train_dataset.path(t) for t in train_tasks}, limit)
-    val_tasks = (
-        [] if config.method == "single" else [t for t in setting.validation if t not in train_tasks]
-    )
-    val = config.validation
-    need = val.demos + val.heldout
-    for task, demos in dataset.by_task(val_tasks).items():
-        if len(demos) < need:
-            raise UserError(f"{task}: validation needs {need} demonstrations, {len(demos)} found")
-    validation = ValidationData.split({t: dataset.demos(t)[:need] for t in val_tasks}, val.demos)
-    return Tasks(setting.name, train_tasks, val_tasks, train_data, validation)
-
+from demoformer.training.tasks import Tasks, load_tasks
 
 SPEED_OPTIONS = ("precision", "compile", "length_buckets")
 """Fields that say how fast pre-training runs."""
@@ -77,11 +47,19 @@ LATER_OPTIONS = (*SPEED_OPTIONS, "train_data", "obs_noise")
 """Fields added after the first runs (the speed options, the train tasks' own dataset folder,
 the observation noise); at their defaults they are left out of the ``config.json`` files, so
 runs and reproductions started before they existed still resume."""
+LATER_VALIDATION_OPTIONS = ("criterion", "episodes", "max_steps")
+"""Fields of the ``validation`` part added after the first runs (early stopping on success),
+left out of the ``config.json`` files at their defaults for the same reason."""
 
 
 def without_default_later_options(pretrain: dict) -> dict:
-    """The resolved ``pretrain`` section less the ``LATER_OPTIONS`` that are at their defaults."""
-    return without_defaults(pretrain, PretrainConfig(), LATER_OPTIONS)
+    """The resolved ``pretrain`` section less the ``LATER_OPTIONS`` (and the validation part's
+    ``LATER_VALIDATION_OPTIONS``) that are at their defaults."""
+    values = without_defaults(pretrain, PretrainConfig(), LATER_OPTIONS)
+    later = LATER_VALIDATION_OPTIONS
+    return values | {
+        "validation": without_defaults(values["validation"], ValidationConfig(), later)
+    }
 
 
 def meta_lr(config: PretrainConfig, step: int) -> float:
@@ -94,8 +72,16 @@ def meta_lr(config: PretrainConfig, step: int) -> float:
 class Pretraining:
     """One pre-training run: the policy, its optimiser, the sampler, early stopping, the log."""
 
-    def __init__(self, config: PretrainConfig, policy_config: PolicyConfig, tasks: Tasks):
+    def __init__(
+        self,
+        config: PretrainConfig,
+        policy_config: PolicyConfig,
+        tasks: Tasks,
+        validation_success: SuccessFn | None = None,
+    ):
         self.config, self.policy_config, self.tasks = config, policy_config, tasks
+        by_success = config.validation.criterion == "success"
+        self.validation_success = validation_success if by_success else None
         self.out = Path(config.out)
         self.device = resolve_device(config.device)
         torch.manual_seed(config.seed)
@@ -119,7 +105,7 @@ class Pretraining:
                                    reptile.inner_batch_size, reptile.meta_batch,
                                    reptile.keep_inner_optimizer, config.grad_clip,
                                    self.loss)  # fmt: skip
-        self.stopper = EarlyStopping(config.patience)
+        self.stopper = EarlyStopping(config.patience, config.validation.criterion)
         self.step, self.log_offset, self.resumed = 0, 0, False
         self.sampler = PairSampler(tasks.train_data.to(self.device), self.rng)
         self.logger: RunLogger | None = None
@@ -165,23 +151,33 @@ class Pretraining:
         ]
 
     def validate(self) -> None:
-        """Fine-tune a copy on each validation task, keep the best weights by held-out L_bc.
+        """Fine-tune a copy on each validation task, keep the best weights by held-out L_bc
+        (or by the copies' mean success in simulation, ties broken by the L_bc).
         The validation fine-tuning takes no observation noise: it is the fixed yardstick of
         early stopping (its own steps and lr, not the ``adapt`` section, which pre-training does
         not read), so every validation measures the weights alone."""
         if not self.tasks.validation:
             return
         val = self.config.validation
-        per_task = validation_loss(
+        per_task, successes = validation_measures(
             self.policy.state_dict(), self.scratch, self.tasks.validation_data,
-            seed=self.config.seed + len(self.stopper.history), steps=val.steps, lr=val.lr,
-            batch_size=self.config.batch_size, grad_clip=self.config.grad_clip,
+            seed=self.config.seed + len(self.stopper.history), success=self.validation_success,
+            steps=val.steps, lr=val.lr, batch_size=self.config.batch_size,
+            grad_clip=self.config.grad_clip,
         )  # fmt: skip
         total = sum(per_task.values())
-        improved = self.stopper.update(self.step, total, self.policy.state_dict())
-        self.logger.log(
-            {"step": self.step, "val_loss": total, "val_per_task": per_task, "best": improved}
-        )
+        success = sum(successes.values()) / len(successes) if successes else None
+        improved = self.stopper.update(self.step, total, self.policy.state_dict(), success)
+        record = {"step": self.step, "val_loss": total, "val_per_task": per_task}
+        if successes:
+            record |= {"val_success": success, "val_success_per_task": successes}
+        self.logger.log(record | {"best": improved})
+
+    def best_success_record(self) -> dict:
+        """``best_val_success`` for the done record of a run early-stopped on success."""
+        if self.validation_success is None:
+            return {}
+        return {"best_val_success": self.stopper.best_success if self.tasks.validation else None}
 
     def checkpoint(self, finished: bool) -> None:
         """Save everything a resumed run needs."""
@@ -223,6 +219,7 @@ class Pretraining:
             self.policy.load_state_dict(stopper.best_weights)
         self.logger.log({"step": self.step, "event": "done", "best_step": stopper.best_step,
                          "best_val_loss": stopper.best_loss if tasks.validation else None,
+                         **self.best_success_record(),
                          "stopped_early": stopper.should_stop})  # fmt: skip
         meta = {
             "kind": "pretrain", "method": self.config.method, "setting": tasks.setting,
@@ -248,15 +245,25 @@ def saved_state(config: PretrainConfig) -> TrainingState | None:
     return load_state(out) if config.resume else None
 
 
-def train(config: Config, progress_bar: bool = True) -> Path:
+def train(
+    config: Config, progress_bar: bool = True, validation_success: SuccessFn | None = None
+) -> Path:
     """Run (or resume) pre-training with the ``pretrain`` and ``policy`` sections of
     ``config``; writes the run folder and returns its path. The folder is locked meanwhile: a
-    second ``train`` into it waits for this one."""
+    second ``train`` into it waits for this one. ``validation_success`` rolls out the validation
+    tasks' fine-tuned copies (``evaluation.validation.success_validator``); only the success
+    criterion calls it, and it requires one."""
+    if config.pretrain.validation.criterion == "success" and validation_success is None:
+        raise UserError(
+            "--val-criterion success needs a success validator: pass train(..., "
+            "validation_success=evaluation.validation.success_validator(config))"
+        )
     with folder_lock(config.pretrain.out, "train"):
         saved = saved_state(config.pretrain)
         if saved and saved.info.get("finished"):
             return Path(config.pretrain.out)
-        run = Pretraining(config.pretrain, config.policy, load_tasks(config.pretrain))
+        tasks = load_tasks(config.pretrain)
+        run = Pretraining(config.pretrain, config.policy, tasks, validation_success)
         if saved:
             run.restore(saved)
         run.open_run()

@@ -1,0 +1,48 @@
+"""Closed-loop success on the validation tasks, for early stopping of pre-training on success
+(``pretrain.validation.criterion`` success): training cannot import evaluation, so its callers
+(``demoformer train``, the reproduction's pre-training units) build this validator and hand it
+to ``training.pretrain.train``.
+
+Each fine-tuned copy runs ``validation.episodes`` episodes of the goal-observable environment
+of its task, as one batch of the evaluation's rollout (``run_batches``, one process), on the
+fixed variations ``envs.seeds.validation_seeds`` (the same at every validation; disjoint from
+the demonstrations', the evaluations' and the experts'), each conditioned on one of the task's
+validation demonstrations chosen as ``evaluate --demo-select seed`` chooses, until its first
+success or ``validation.max_steps`` steps.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from demoformer.config import Config
+from demoformer.data.store import Demo
+from demoformer.envs.seeds import validation_seeds
+from demoformer.evaluation.workers import run_batches
+from demoformer.training.early_stopping import SuccessFn
+
+DEMO_SELECT = "seed"
+"""How a validation episode picks its conditioning demonstration (evaluation's default)."""
+
+
+def validation_success(
+    policy: torch.nn.Module, task: str, demos: list[Demo], episodes: int, max_steps: int
+) -> float:
+    """Success rate of ``policy`` over the ``episodes`` validation variations of ``task``,
+    conditioned on ``demos``. It draws nothing from torch's generator (the policy acts in eval
+    mode), so training's random stream, and a resumed run, are as without it."""
+    records, _ = run_batches(policy, [validation_seeds(episodes)], task=task, demos=demos,
+                             demo_select=DEMO_SELECT, max_steps=max_steps, stop_at_success=True,
+                             rng_seed=0)  # fmt: skip
+    return sum(r["success"] for r in records) / len(records)
+
+
+def success_validator(config: Config) -> SuccessFn:
+    """The ``SuccessFn`` of ``config.pretrain.validation`` (its episodes and step limit), to
+    pass to ``train`` as ``validation_success``."""
+    val = config.pretrain.validation
+
+    def success(policy: torch.nn.Module, task: str, demos: list[Demo]) -> float:
+        return validation_success(policy, task, demos, val.episodes, val.max_steps)
+
+    return success

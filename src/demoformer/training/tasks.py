@@ -1,0 +1,47 @@
+"""What a pre-training reads: the train tasks' demonstrations, packed for sampling, and the
+validation tasks' adaptation and held-out demonstrations. Test tasks are never read."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from demoformer.config import PretrainConfig
+from demoformer.data.pairs import PackedDemos
+from demoformer.data.store import DemoDataset
+from demoformer.envs.catalog import get_setting, resolve_tasks
+from demoformer.errors import UserError
+from demoformer.training.early_stopping import ValidationData
+
+
+@dataclass
+class Tasks:
+    """What a pre-training reads: its setting, the train tasks' demonstrations and the
+    validation tasks' adaptation and held-out demonstrations."""
+
+    setting: str
+    train: list[str]
+    validation: list[str]
+    train_data: PackedDemos
+    validation_data: ValidationData
+
+
+def load_tasks(config: PretrainConfig) -> Tasks:
+    """The demonstrations of the setting's train tasks (or ``config.tasks``; from
+    ``config.train_data`` when set, e.g. noise-injected ones) and of its validation tasks (from
+    ``config.data``); test tasks are never read."""
+    setting = get_setting(config.setting)
+    train_tasks = resolve_tasks(config.tasks) if config.tasks else list(setting.train)
+    dataset = DemoDataset(config.data)
+    train_dataset = DemoDataset(config.train_data) if config.train_data else dataset
+    limit = config.demos_per_task or None
+    train_data = PackedDemos.from_files({t: train_dataset.path(t) for t in train_tasks}, limit)
+    val_tasks = (
+        [] if config.method == "single" else [t for t in setting.validation if t not in train_tasks]
+    )
+    val = config.validation
+    need = val.demos + val.heldout
+    for task, demos in dataset.by_task(val_tasks).items():
+        if len(demos) < need:
+            raise UserError(f"{task}: validation needs {need} demonstrations, {len(demos)} found")
+    validation = ValidationData.split({t: dataset.demos(t)[:need] for t in val_tasks}, val.demos)
+    return Tasks(setting.name, train_tasks, val_tasks, train_data, validation)
