@@ -14,60 +14,23 @@ import torch
 from demoformer.cli import main
 from demoformer.config import Config
 from demoformer.data.pairs import PairBatch, all_pairs, collate_pairs
-from demoformer.data.store import Demo, DemoDataset, read_task_file, task_file, write_task_file
+from demoformer.data.store import Demo, DemoDataset, task_file, write_task_file
 from demoformer.errors import UserError
 from demoformer.io.tensors import load_tensors
 from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import load_policy
 from demoformer.training import adapt as adapt_module
 from demoformer.training import pretrain as pretrain_module
-from demoformer.training.adapt import make_adam, pairs_loss
+from demoformer.training.adapt import pairs_loss
 from demoformer.training.early_stopping import EarlyStopping
-from demoformer.training.finetune import finetune
 from demoformer.training.loss import batch_loss, bc_loss
 from demoformer.training.pretrain import train
 from demoformer.training.reptile import Reptile, reptile_step
 from demoformer.training.tasks import load_tasks
 
-TINY = {"policy.d_model": 32, "policy.max_demo_tokens": 32}
-
-
-def _key(name: str) -> str:
-    """A test's short option name as a dotted key of the configuration tree."""
-    return name if "." in name else "policy.arch" if name == "arch" else f"pretrain.{name}"
-
-
-def tiny_config(small_data, tmp_path=None, **overrides) -> Config:
-    """A seconds-long pre-training run on two reach tasks of reach-to-pick-place."""
-    out = str(tmp_path / "run") if tmp_path else "unused"
-    values = {
-        "pretrain.data": str(small_data),
-        "pretrain.setting": "reach-to-pick-place",
-        "pretrain.out": out,
-        "pretrain.tasks": "reach-v3,button-press-v3",
-        "pretrain.steps": 40,
-        "pretrain.eval_every": 20,
-        "pretrain.validation.demos": 2,
-        "pretrain.validation.heldout": 2,
-        "pretrain.validation.steps": 5,
-        "pretrain.batch_size": 8,
-        "pretrain.reptile.inner_batch_size": 8,
-        "pretrain.reptile.inner_steps": 4,
-        **TINY,
-    }
-    values.update({_key(k): v for k, v in overrides.items()})
-    return Config().override(values)
-
-
-def finetune_config(small_data, out, **adapt) -> Config:
-    """A fine-tuning run on ``small_data`` (``arch`` is the policy's, the rest ``adapt.*``)."""
-    arch = {"policy.arch": adapt.pop("arch")} if "arch" in adapt else {}
-    values = {"adapt.data": str(small_data), "adapt.out": str(out), **TINY, **arch}
-    return Config().override(values | {f"adapt.{k}": v for k, v in adapt.items()})
-
 
 @pytest.mark.sim
-def test_bc_loss_of_padded_batch_equals_pairs_one_by_one(small_data):
+def test_bc_loss_of_padded_batch_equals_pairs_one_by_one(small_data, tiny_config):
     demos = DemoDataset(small_data).demos("push-v3")
     pairs = all_pairs(demos[:3])
     policy = build_policy(tiny_config(small_data).policy)
@@ -180,7 +143,7 @@ def test_early_stopping_keeps_the_best_weights_and_stops_on_patience():
 
 @pytest.mark.sim
 @pytest.mark.parametrize("arch", ["transformer", "lstm"])
-def test_training_lowers_the_loss(arch, small_data, tmp_path):
+def test_training_lowers_the_loss(arch, small_data, tmp_path, tiny_config):
     config = tiny_config(
         small_data,
         tmp_path,
@@ -203,7 +166,7 @@ def test_training_lowers_the_loss(arch, small_data, tmp_path):
 
 
 @pytest.mark.sim
-def test_pretraining_never_loads_test_tasks(small_data, tmp_path, monkeypatch):
+def test_pretraining_never_loads_test_tasks(small_data, tmp_path, monkeypatch, tiny_config):
     loaded = []
     original = DemoDataset.path  # every read of a task's file asks for its path
 
@@ -218,7 +181,7 @@ def test_pretraining_never_loads_test_tasks(small_data, tmp_path, monkeypatch):
 
 
 @pytest.mark.sim
-def test_validation_curve_and_best_step_are_logged(small_data, tmp_path):
+def test_validation_curve_and_best_step_are_logged(small_data, tmp_path, tiny_config):
     train(tiny_config(small_data, tmp_path, method="reptile"), progress_bar=False)
     records = [
         json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().split("\n") if x
@@ -233,9 +196,9 @@ def test_validation_curve_and_best_step_are_logged(small_data, tmp_path):
 
 
 @pytest.mark.sim
-def test_train_early_stops_on_simulated_validation_success(small_data, tmp_path):
+def test_train_early_stops_on_simulated_validation_success(small_data, tmp_path, tiny_sizes):
     out = tmp_path / "run"
-    sets = {**TINY, "pretrain.steps": 20, "pretrain.eval_every": 10}
+    sets = {**tiny_sizes, "pretrain.steps": 20, "pretrain.eval_every": 10}
     argv = ["train", "--method", "multitask", "--setting", "reach-to-pick-place", "--tasks",
             "reach-v3,button-press-v3", "--data", str(small_data), "--out", str(out),
             "--val-demos", "2", "--val-heldout", "2", "--val-steps", "2", "--batch-size", "8",
@@ -258,11 +221,11 @@ def test_train_early_stops_on_simulated_validation_success(small_data, tmp_path)
 
 
 @pytest.mark.sim
-def test_success_validator_is_deterministic_and_leaves_torch_random_state(small_data):
+def test_success_validator_is_deterministic_and_leaves_torch_random_state(small_data, tiny_sizes):
     from demoformer.evaluation.validation import success_validator
 
     config = Config().override({"pretrain.validation.episodes": 3,
-                                "pretrain.validation.max_steps": 10, **TINY})  # fmt: skip
+                                "pretrain.validation.max_steps": 10, **tiny_sizes})  # fmt: skip
     demos = DemoDataset(small_data).demos("door-unlock-v3", 2)
     torch.manual_seed(0)
     policy = build_policy(dataclasses.replace(config.policy, dropout=0.5))
@@ -280,7 +243,9 @@ class Interrupt(Exception):
 
 @pytest.mark.sim
 @pytest.mark.parametrize("method", ["multitask", "reptile"])
-def test_resume_after_kill_equals_uninterrupted(method, small_data, tmp_path, monkeypatch):
+def test_resume_after_kill_equals_uninterrupted(
+    method, small_data, tmp_path, monkeypatch, tiny_config
+):
     import demoformer.training.reptile as reptile_module
 
     whole = train(tiny_config(small_data, tmp_path / "a", method=method), progress_bar=False)
@@ -309,153 +274,6 @@ def test_resume_after_kill_equals_uninterrupted(method, small_data, tmp_path, mo
     assert (whole / "metrics.jsonl").read_text() == (resumed / "metrics.jsonl").read_text()
 
 
-@pytest.mark.sim
-def test_finetune_reads_only_its_k_demonstrations(small_data, tmp_path, monkeypatch):
-    pre = train(tiny_config(small_data, tmp_path, method="multitask", steps=20), progress_bar=False)
-    seen = []
-    original = adapt_module.adapt
-
-    def spy(policy, demos, rng, **options):
-        seen.extend((d.task, d.seed) for d in demos)
-        return original(policy, demos, rng, **options)
-
-    monkeypatch.setattr("demoformer.training.fewshot.adapt", spy)
-    ft = finetune(
-        finetune_config(
-            small_data, tmp_path / "ft", task="pick-place-v3", num_demos=2, run=str(pre), steps=5
-        )
-    )
-    first_two = DemoDataset(small_data).demos("pick-place-v3", 2)
-    assert seen == [("pick-place-v3", d.seed) for d in first_two]
-    stored, _ = read_task_file(ft / "demonstrations.hdf5")
-    assert [d.seed for d in stored] == [d.seed for d in first_two]
-    _, meta = load_policy(ft)
-    assert meta["demo_seeds"] == [d.seed for d in first_two] and meta["task"] == "pick-place-v3"
-
-
-@pytest.mark.sim
-def test_finetune_changes_weights_unless_steps_is_zero(small_data, tmp_path):
-    pre = train(tiny_config(small_data, tmp_path, method="multitask", steps=20), progress_bar=False)
-    base = load_tensors(pre / "model.safetensors")
-    for steps in (0, 5):
-        out = tmp_path / f"ft{steps}"
-        ft = finetune(
-            finetune_config(
-                small_data, out, task="pick-place-v3", num_demos=1, run=str(pre), steps=steps
-            )
-        )
-        tuned = load_tensors(ft / "model.safetensors")
-        same = all(torch.equal(base[k], tuned[k]) for k in base)
-        assert same == (steps == 0)
-
-
-@pytest.mark.sim
-def test_random_init_and_both_architectures_finetune(small_data, tmp_path):
-    for arch in ("transformer", "lstm"):
-        ft = finetune(
-            finetune_config(
-                small_data, tmp_path / arch, task="push-v3", num_demos=3, init="random",
-                arch=arch, steps=5,
-            )
-        )  # fmt: skip
-        policy, meta = load_policy(ft)
-        assert policy.config.arch == arch and meta["init"] == "random"
-
-
-@pytest.mark.sim
-def test_finetune_cli_refuses_more_demos_than_available(small_data, tmp_path, capsys):
-    argv = [
-        "finetune",
-        "--task",
-        "push-v3",
-        "--num-demos",
-        "7",
-        "--data",
-        str(small_data),
-        "--out",
-        str(tmp_path / "ft"),
-        "--init",
-        "random",
-    ]
-    assert main(argv) == 2
-    err = capsys.readouterr().err
-    assert "7 demonstrations asked for, 6 available" in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "ft").exists()
-
-
-@pytest.mark.sim
-def test_adapt_with_one_demonstration_pairs_it_with_itself(small_data):
-    demo = DemoDataset(small_data).demos("push-v3", 1)
-    assert all_pairs(demo) == [(demo[0], demo[0])]
-    policy = build_policy(tiny_config(small_data).policy)
-    before = pairs_loss(policy, all_pairs(demo))
-    adapt_module.adapt(policy, demo, np.random.default_rng(0), steps=30, lr=3e-3, batch_size=16,
-                       grad_clip=1.0)  # fmt: skip
-    assert pairs_loss(policy, all_pairs(demo)) < before
-    assert make_adam(policy, 1e-3).defaults["lr"] == 1e-3
-
-
-@pytest.mark.sim
-def test_cli_train_finetune_evaluate_chain(small_data, tmp_path, capsys):
-    """The three commands chained as a user types them (options named --run included)."""
-    pre, ft = tmp_path / "pre", tmp_path / "ft"
-    common = ["--data", str(small_data), "--device", "cpu", "--d-model", "32"]
-    assert (
-        main(
-            [
-                "train",
-                "--method",
-                "multitask",
-                "--setting",
-                "reach-to-pick-place",
-                "--tasks",
-                "reach-v3",
-                "--steps",
-                "4",
-                "--eval-every",
-                "4",
-                "--val-demos",
-                "2",
-                "--val-heldout",
-                "2",
-                "--val-steps",
-                "1",
-                "--out",
-                str(pre),
-                *common,
-            ]
-        )
-        == 0
-    )
-    assert (
-        main(
-            [
-                "finetune",
-                "--run",
-                str(pre),
-                "--task",
-                "pick-place-v3",
-                "--num-demos",
-                "2",
-                "--steps",
-                "2",
-                "--out",
-                str(ft),
-                *common[:4],
-            ]
-        )
-        == 0
-    )
-    assert (
-        main(
-            ["evaluate", "--run", str(ft), "--episodes", "2", "--max-steps", "5", "--device", "cpu"]
-        )
-        == 0
-    )
-    assert "pick-place-v3" in capsys.readouterr().out
-    assert json.loads((ft / "eval.json").read_text())["episodes"] == 2
-
-
 def _constant_tasks(folder, tasks, value: float) -> None:
     """Four 5-step demonstrations of each of ``tasks`` whose observations all equal ``value``."""
     folder.mkdir(exist_ok=True)
@@ -465,7 +283,7 @@ def _constant_tasks(folder, tasks, value: float) -> None:
         write_task_file(task_file(folder, task), task, demos, {})
 
 
-def test_train_data_supplies_the_train_tasks_and_data_the_validation_tasks(tmp_path):
+def test_train_data_supplies_the_train_tasks_and_data_the_validation_tasks(tmp_path, tiny_config):
     data, dart = tmp_path / "data", tmp_path / "dart"
     train, validation = ["reach-v3", "button-press-v3"], ["button-press-wall-v3", "door-unlock-v3"]
     _constant_tasks(data, train + validation, 0.0)
