@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import os
 import shutil
 import signal
@@ -186,3 +187,24 @@ def test_action_noise_collects_and_pretrains_the_train_tasks_from_their_own_fold
     del old["collect"]["action_noise"], old["pretrain"]["train_data"]  # saved before they existed
     assert run_module._what(old) == run_module._what(dataclasses.asdict(smoke("d")))
     assert run_module._what(old) != run_module._what(dataclasses.asdict(config))
+
+
+@pytest.mark.sim
+def test_proxy_study_reads_every_pretrained_run_of_a_reproduction(local_run, tmp_path):
+    out, _ = local_run
+    script = Path(__file__).parents[2] / "examples" / "proxy.py"
+    args = [str(out), str(tmp_path / "proxy"), "--k", "2", "--episodes", "2", "--workers", "1"]
+    subprocess.run([sys.executable, str(script), *args], check=True, capture_output=True)
+    report = json.loads((tmp_path / "proxy" / "proxy.json").read_text())
+    runs = {(r["setting"], r["run"]): r for r in report["runs"]}
+    pretrained = sorted(out.glob("pretrain/*/*/seed*/model.safetensors"))
+    initialisations = [
+        p for p in pretrained if p.parts[-3].split("-")[0] in ("multitask", "reptile")
+    ]
+    assert len(runs) == len(initialisations) > 0
+    for path in initialisations:
+        run = runs[path.parts[-4], f"{path.parts[-3]}/{path.parts[-2]}"]
+        done = [json.loads(x) for x in (path.parent / "metrics.jsonl").read_text().splitlines()]
+        assert run["val_loss"] == done[-1]["best_val_loss"]
+        assert run["val_success"] in (0.0, 0.25, 0.5, 0.75, 1.0)  # 2 validation tasks x 2 episodes
+    assert report["correlations"][-1]["runs"] == len(runs)
