@@ -1,18 +1,23 @@
 """Measure a lever on the VALIDATION tasks of a setting (where defaults are chosen), and, for
 calibration only, on its first two test tasks: the reproduction's own pre-training unit and
 cells, with any --set overrides, fine-tuned on K demonstrations and evaluated in simulation.
-Prints one JSON row per cell and the mean success per (role, K, task) at the end.
+Prints one JSON row per cell and the mean success per (role, K, task) at the end. With
+--finetune-seeds, each cell is fine-tuned once per fine-tuning seed (the pre-training and the
+episodes stay those of its seed), and the variance of success is split into what the episodes,
+the fine-tuning seeds and the pre-training seeds each add.
 
 Usage (the README's lever table):
     python examples/levers.py OUT --setting push-to-pick-place --arm multitask:transformer \
         --seeds 0,1 --ks 1,5 --episodes 40 [--workers 2] [--data DATA] \
-        [--set policy.relative_features=true]
+        [--set policy.relative_features=true] [--finetune-seeds 0,1,2,3]
 """
 
 import argparse
 import json
 from collections import defaultdict
 from pathlib import Path
+
+import numpy as np
 
 from demoformer.config.args import parse_sets
 from demoformer.reproduce.grid import dart_data
@@ -31,6 +36,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=40)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--data", default="", help="dataset folder (default: OUT/data)")
+    parser.add_argument("--finetune-seeds", default="", help="e.g. 0,1,2,3 (default: the seed)")
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     args = parser.parse_args()
     sizes = {"grid.settings": args.setting, "grid.test_tasks": 2, "grid.ks": args.ks,
@@ -43,14 +49,39 @@ def main() -> None:
     seeds = [int(s) for s in args.seeds.split(",")]
     ks = [int(k) for k in args.ks.split(",")]
     tasks = (*setting.validation, *setting.test)
-    units = study_units(config, data, args.out, setting, (init, arch), seeds, ks, tasks)
+    finetune_seeds = [int(s) for s in args.finetune_seeds.split(",") if s]
+    units = study_units(config, data, args.out, setting, (init, arch), seeds, ks, tasks,
+                        finetune_seeds=finetune_seeds)  # fmt: skip
     means = defaultdict(list)
-    for row in run_study(units, args.workers, desc="levers"):
+    rows = run_study(units, args.workers, desc="levers")
+    for row in rows:
         row["role"] = "validation" if row["task"] in setting.validation else "test"
         means[row["role"], row["k"], row["task"]].append(row["success_rate"])
         print(json.dumps(row), flush=True)
     summary = {f"{r}:K={k}:{t}": sum(v) / len(v) for (r, k, t), v in sorted(means.items())}
     print(json.dumps(summary, indent=1))
+    if finetune_seeds:
+        print(json.dumps(variance_split(rows), indent=1))
+
+
+def variance_split(rows: list[dict]) -> dict[str, dict[str, float]]:
+    """Per (task, K), the standard deviation (points of success) that the episodes' binomial
+    noise, the fine-tuning seeds and the pre-training seeds each add (nested method of moments:
+    fine-tuning seeds within a pre-training, pre-trainings above them)."""
+    cells = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        cells[r["task"], r["k"]][r["seed"]].append(r)
+    out = {}
+    for (task, k), by_seed in sorted(cells.items()):
+        rates = np.array([[r["success_rate"] for r in rs] for rs in by_seed.values()])
+        n = np.mean([r["episodes"] for rs in by_seed.values() for r in rs])
+        binomial = float(np.mean(rates * (1 - rates) / n))
+        within = float(np.mean(rates.var(axis=1, ddof=1)))
+        between = float(rates.mean(axis=1).var(ddof=1)) if len(rates) > 1 else float("nan")
+        parts = dict(episodes=binomial, finetune_seeds=max(within - binomial, 0.0),
+                     pretrain_seeds=max(between - within / rates.shape[1], 0.0))  # fmt: skip
+        out[f"{task}:K={k}"] = {key: round(100 * v**0.5, 1) for key, v in parts.items()}
+    return out
 
 
 if __name__ == "__main__":

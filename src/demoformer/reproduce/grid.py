@@ -60,15 +60,20 @@ def pretrain_config(
 
 def cell_config(
     config: Config, data: str, out: str, setting: str, init: str, arch: str, k: int, seed: int,
-    task: str,
+    task: str, finetune_seed: int | None = None,
 ) -> Config:  # fmt: skip
-    """The configuration of one cell: fine-tuning (from its arm's pre-training) and evaluation."""
+    """The configuration of one cell: fine-tuning (from its arm's pre-training) and evaluation.
+    The seed is the cell's pre-training, fine-tuning and episodes seed; a ``finetune_seed``
+    (studies of where the variance is) replaces it for fine-tuning only, in a folder of its own."""
     method = ARM_METHODS[init]
     source = pretrain_dir(Path(out), setting, method, arch, seed) if method else ""
     steps = {"adapt.steps": 0} if init == "multitask-noft" else {}
+    run = cell_dir(Path(out), setting, init, arch, k, seed, task)
+    if finetune_seed is not None:
+        run = run / f"finetune-seed{finetune_seed}"
     return override(config, {
-        "adapt.task": task, "adapt.num_demos": k, "adapt.data": data, "adapt.seed": seed,
-        "adapt.out": str(cell_dir(Path(out), setting, init, arch, k, seed, task)),
+        "adapt.task": task, "adapt.num_demos": k, "adapt.data": data,
+        "adapt.seed": seed if finetune_seed is None else finetune_seed, "adapt.out": str(run),
         "adapt.run": str(source), "adapt.init": "pretrained" if method else "random",
         "policy.arch": arch, "eval.seed": seed, **steps,
     })  # fmt: skip
@@ -83,10 +88,11 @@ def run_pretrain(config: Config, *unit) -> str:
 
 
 def run_cell(config: Config, *unit) -> dict:
-    """One cell: fine-tune on K demonstrations of a test task, evaluate, return its result row."""
+    """One cell: fine-tune on K demonstrations of a test task, evaluate, return its result row
+    (with its ``finetune_seed`` when the unit gives one)."""
     torch.set_num_threads(1)
     cell = cell_config(config, *unit)
-    setting, init, arch, k, seed, task = unit[2:]
+    setting, init, arch, k, seed, task = unit[2:8]
     run = Path(cell.adapt.out)
     if not (run / RESULT_FILE).exists():
         if not (run / MODEL_FILE).exists():
@@ -96,7 +102,8 @@ def run_cell(config: Config, *unit) -> dict:
     low, high = result["success_ci95"]
     return dict(setting=setting, init=init, arch=arch, k=k, seed=seed, task=task,
                 success_rate=result["success_rate"], ci_low=low, ci_high=high,
-                mean_return=result["mean_return"], episodes=result["episodes"])  # fmt: skip
+                mean_return=result["mean_return"], episodes=result["episodes"],
+                **({"finetune_seed": unit[8]} if len(unit) > 8 else {}))  # fmt: skip
 
 
 def grid(config: Config, data: str, out: str) -> list[Unit]:

@@ -31,10 +31,12 @@ def study_units(
     ks: Iterable[int],
     tasks: Sequence[str],
     tag: str = "",
+    finetune_seeds: Sequence[int] = (),
 ) -> list[Unit]:
     """The pre-training of ``arm`` = (init, arch) on ``setting`` for each seed (none for random
-    init), then one cell per (K, seed, task) of ``tasks``; unit keys start with ``tag`` so that
-    several studies can share one run of ``run_units``."""
+    init), then one cell per (K, seed, task) of ``tasks``, or, with ``finetune_seeds``, one per
+    (K, seed, task, fine-tuning seed); unit keys start with ``tag`` so that several studies can
+    share one run of ``run_units``."""
     init, arch = arm
     method, units = ARM_METHODS[init], []
     for seed in seeds:
@@ -47,7 +49,10 @@ def study_units(
             for task in tasks:
                 key = f"{tag}{cell_dir(Path(''), setting.name, init, arch, k, seed, task)}"
                 args = (config, data, out, setting.name, init, arch, k, seed, task)
-                units.append(Unit(key, run_cell, args, after))
+                if not finetune_seeds:
+                    units.append(Unit(key, run_cell, args, after))
+                for fs in finetune_seeds:
+                    units.append(Unit(f"{key}/finetune-seed{fs}", run_cell, (*args, fs), after))
     return units
 
 
