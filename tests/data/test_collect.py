@@ -83,6 +83,17 @@ def test_sigkill_midway_then_resume_matches_uninterrupted(tmp_path, small_data):
         assert all(np.array_equal(g.obs, w.obs) for g, w in zip(got, want))
 
 
+def test_stored_observations_are_the_environments_own_and_replay(tmp_path):
+    # door-open's scripted policy shifts the door position inside the array it is handed
+    collect(["door-open-v3"], tmp_path, num_demos=1, workers=1, progress_bar=False)
+    (demo,), _ = read_task_file(task_file(tmp_path, "door-open-v3"))
+    env = make_env("door-open-v3")
+    replayed = [reset_to_seed(env, demo.seed)]
+    for action in demo.actions[:-1]:
+        replayed.append(np.asarray(env.step(action)[0], np.float32))
+    assert np.array_equal(np.stack(replayed), demo.obs)
+
+
 def test_action_noise_executes_noisy_actions_and_records_the_experts_clean_ones(
     tmp_path, small_data
 ):

@@ -22,8 +22,10 @@ def scripted_expert(task: str):
 
 
 def expert_action(expert, obs: np.ndarray) -> np.ndarray:
-    """The expert's action for one observation, clipped to the action bounds [-1, 1]."""
-    return np.clip(expert.get_action(obs), -1.0, 1.0).astype(np.float32)
+    """The expert's action for one observation, clipped to the action bounds [-1, 1]. The
+    expert gets a copy: Meta-World's door-open and door-close policies shift the door's position
+    inside the array they are given, which would otherwise corrupt the stored observation."""
+    return np.clip(expert.get_action(np.array(obs, copy=True)), -1.0, 1.0).astype(np.float32)
 
 
 @dataclass
