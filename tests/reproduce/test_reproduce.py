@@ -20,7 +20,7 @@ import pytest
 from demoformer.cli import main
 from demoformer.errors import UserError
 from demoformer.reproduce import run as run_module
-from demoformer.reproduce.grid import dart_data, grid, pretrain_config, run_pretrain
+from demoformer.reproduce.grid import dart_data, grid, pretrain_config, run_cell, run_pretrain
 from demoformer.reproduce.profiles import build_config, plan
 from demoformer.reproduce.results import COLUMNS as RESULT_COLUMNS
 from demoformer.reproduce.run import reproduce
@@ -208,3 +208,25 @@ def test_proxy_study_reads_every_pretrained_run_of_a_reproduction(local_run, tmp
         assert run["val_loss"] == done[-1]["best_val_loss"]
         assert run["val_success"] in (0.0, 0.25, 0.5, 0.75, 1.0)  # 2 validation tasks x 2 episodes
     assert report["correlations"][-1]["runs"] == len(runs)
+
+
+@pytest.mark.sim
+def test_cell_killed_between_its_policy_files_is_redone_to_the_same_result(
+    small_data, tmp_path, monkeypatch
+):
+    from demoformer.policies import checkpoint
+
+    config, data = smoke(small_data), str(small_data)
+    unit = ("reach-to-pick-place", "random", "mlp", 1, 0, "pick-place-v3")
+    whole = run_cell(config, data, str(tmp_path / "whole"), *unit)
+
+    def killed(*args, **kwargs):  # the process dies after policy.json, before the weights
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(checkpoint, "save_tensors_atomic", killed)
+        with pytest.raises(KeyboardInterrupt):
+            run_cell(config, data, str(tmp_path / "killed"), *unit)
+    run = next((tmp_path / "killed" / "cells").rglob("policy.json")).parent
+    assert not (run / "model.safetensors").exists()
+    assert run_cell(config, data, str(tmp_path / "killed"), *unit) == whole

@@ -26,15 +26,12 @@ FORMAT = "demoformer-policy-v1"
 
 
 def save_policy(run_dir: Path, policy: DemoConditionedPolicy, metadata: dict[str, Any]) -> None:
-    """Write ``model.safetensors`` and ``policy.json`` into ``run_dir``, each atomically."""
+    """Write ``policy.json``, then ``model.safetensors``, into ``run_dir``, each atomically: the
+    weights come last, so a run folder holding them is complete (what every "already done?"
+    check looks for), and a kill between the two leaves a folder that is simply redone."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     config = policy.config.to_dict()
-    save_tensors_atomic(
-        run_dir / MODEL_FILE,
-        policy.state_dict(),
-        metadata={"format": FORMAT, "policy_config": json.dumps(config, sort_keys=True)},
-    )
     document = {
         "format": FORMAT,
         "policy_config": config,
@@ -46,6 +43,11 @@ def save_policy(run_dir: Path, policy: DemoConditionedPolicy, metadata: dict[str
         "metadata": metadata,
     }
     write_json(run_dir / POLICY_FILE, document)
+    save_tensors_atomic(
+        run_dir / MODEL_FILE,
+        policy.state_dict(),
+        metadata={"format": FORMAT, "policy_config": json.dumps(config, sort_keys=True)},
+    )
 
 
 def _read_policy_json(path: Path) -> dict[str, Any]:
