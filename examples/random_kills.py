@@ -3,10 +3,16 @@ what it ends with against an uninterrupted run of the same command: ``results.cs
 byte, and every pre-trained run's weights tensor for tensor.
 
 Usage: python examples/random_kills.py [--profile smoke] [--kills 5] [--seed 0] [--out DIR]
+    [--whole DIR]
 
 Each kill takes the whole process group (the reproduction and its worker processes), as a
-crash or a job scheduler would. The last line printed is one JSON object: kills delivered,
-kills_survived (restarts that went on to finish), results_identical, weights_identical.
+crash or a job scheduler would. Each kill comes, after the start it interrupts, at the ~5 s a
+restart spends on imports and checks plus a random 20-80% of one (kills + 1)-th of the
+uninterrupted run's time, so that all the kills land before the work is done (a restart skips
+what is finished). ``--whole`` reuses
+a finished uninterrupted run of the same profile instead of making one. The last line printed
+is one JSON object: kills delivered, kills_survived (restarts that went on to finish),
+results_identical, weights_identical.
 """
 
 from __future__ import annotations
@@ -25,6 +31,9 @@ from pathlib import Path
 import torch
 
 from demoformer.io.tensors import load_tensors
+
+RESTART_S = 5.0
+"""Seconds a restart spends before it resumes any work (imports, checks of finished units)."""
 
 
 def command(profile: str, out: Path) -> list[str]:
@@ -58,14 +67,19 @@ def main() -> None:
     parser.add_argument("--kills", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0, help="seed of the kill moments")
     parser.add_argument("--out", type=Path, default=Path("scratch/random_kills"))
+    parser.add_argument("--whole", type=Path, help="a finished uninterrupted run to compare with")
     args = parser.parse_args()
     shutil.rmtree(args.out, ignore_errors=True)
     args.out.mkdir(parents=True)
-    whole, killed = args.out / "whole", args.out / "killed"
+    whole, killed = args.whole or args.out / "whole", args.out / "killed"
 
-    t0 = time.monotonic()
-    assert start(args.profile, whole).wait() == 0, f"the uninterrupted run failed: {whole}.log"
-    uninterrupted = time.monotonic() - t0
+    if args.whole:
+        uninterrupted = json.loads((whole / "reproduce.json").read_text())["wall_time_s"]
+    else:
+        t0 = time.monotonic()
+        assert start(args.profile, whole).wait() == 0, f"the uninterrupted run failed: {whole}.log"
+        uninterrupted = time.monotonic() - t0
+    piece = uninterrupted / (args.kills + 1)
     rng = random.Random(args.seed)
     kills, survived, moments = 0, 0, []
     t0 = time.monotonic()
@@ -74,7 +88,7 @@ def main() -> None:
         if kills == args.kills:
             finished = proc.wait() == 0
             break
-        moment = rng.uniform(0.05, 0.5) * uninterrupted  # a moment within the run
+        moment = RESTART_S + rng.uniform(0.2, 0.8) * piece  # within the next slice of the work
         try:
             proc.wait(timeout=moment)
         except subprocess.TimeoutExpired:
