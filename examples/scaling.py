@@ -143,6 +143,9 @@ def plot(table: list[dict[str, Any]], path: Path) -> None:
                    [100 * (r["ci_high"] - r["success"]) for r in rs]]  # fmt: skip
             panel.errorbar(x, y, yerr=err, marker="o", capsize=3, label=f"{method}, {setting}")
         panel.set_xscale("log")
+        values = sorted({r["value"] for r in table if r["axis"] == axis})
+        panel.set_xticks(values, labels=[f"{v:,}" for v in values])
+        panel.minorticks_off()
         panel.set_xlabel(labels[axis])
         panel.set_ylim(0, 105)
         panel.grid(alpha=0.3)
