@@ -11,6 +11,8 @@ Usage:
     python examples/scaling.py OUT [--axes demos,steps,width] [--seeds 0] [--episodes 40] \
         [--settings within-push,push-to-pick-place] [--methods multitask,reptile] \
         [--figure docs/scaling.png] [--set SECTION.FIELD=VALUE ...]
+
+An axis may name its values: ``--axes demos,width:64/128`` (the default: all three of each).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -41,13 +44,18 @@ def steps(n: int) -> dict[str, Any]:
     return {"pretrain.steps": n, "pretrain.eval_every": n // 4}
 
 
-AXES: dict[str, dict[int, dict[str, Any]]] = {
-    "demos": {n: {"pretrain.demos_per_task": n} for n in (30, 100, 300)},
-    "steps": {n: steps(n) for n in (2000, 8000, 32000)},
-    "width": {d: width(d) for d in (64, 128, 256)},
+def demos(n: int) -> dict[str, Any]:
+    """The first ``n`` demonstrations of each training task."""
+    return {"pretrain.demos_per_task": n}
+
+
+AXES: dict[str, tuple[Callable[[int], dict[str, Any]], tuple[int, ...]]] = {
+    "demos": (demos, (30, 100, 300)),
+    "steps": (steps, (2000, 8000, 32000)),
+    "width": (width, (64, 128, 256)),
 }
-"""Each axis's values and the overrides of the quick unit that give them; the first value of
-every axis is the quick unit itself (one run serves all three axes)."""
+"""Each axis: the overrides of the quick unit that give a value, and the values measured by
+default; the first value of every axis is the quick unit itself (one run serves all three)."""
 BASE = {"pretrain.demos_per_task": 30}
 """The quick unit: its 30 demonstrations, read from the larger dataset the demos axis needs."""
 UNIT = {"demos": 30, "steps": 2000, "width": 64}
@@ -69,7 +77,7 @@ def variant_name(axis: str, value: int) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", type=Path)
-    parser.add_argument("--axes", default="demos,steps,width")
+    parser.add_argument("--axes", default="demos,steps,width", help="e.g. demos,width:64/128")
     parser.add_argument("--settings", default="within-push,push-to-pick-place")
     parser.add_argument("--methods", default="multitask,reptile")
     parser.add_argument("--seeds", default="0")
@@ -79,22 +87,24 @@ def main() -> None:
     parser.add_argument("--figure", type=Path, default=Path("docs/scaling.png"))
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     args = parser.parse_args()
-    axes = args.axes.split(",")
+    chosen = {a.partition(":")[0]: a.partition(":")[2] for a in args.axes.split(",")}
+    axes = list(chosen)
+    values = {a: [int(v) for v in chosen[a].split("/")] if chosen[a] else AXES[a][1] for a in axes}
     seeds = [int(s) for s in args.seeds.split(",")]
     sizes = {"grid.settings": args.settings, "eval.episodes": args.episodes, "eval.max_steps": 500}
     sets = parse_sets(args.set)
     config = build_config("quick", sizes, BASE, sets)
     data = str(args.out / "data")
-    most = max(AXES["demos"]) if "demos" in axes else UNIT["demos"]
+    most = max(values["demos"]) if "demos" in axes else UNIT["demos"]
     gathering = override(config, {"collect.num_demos": most, "grid.ks": str(args.k)})
     dart = dart_data(config, str(args.out))  # every variant pre-trains on the same noisy data
     collect_grid_data(gathering, Path(data), dart, args.workers, tested=False)
 
-    points = {(a, v): variant_name(a, v) for a in axes for v in AXES[a]}
+    points = {(a, v): variant_name(a, v) for a in axes for v in values[a]}
     units, where = {}, {}
     for (axis, value), name in points.items():
         shared = {"pretrain.train_data": dart} if dart else {}
-        variant = build_config("quick", sizes, BASE, AXES[axis][value], sets, shared)
+        variant = build_config("quick", sizes, BASE, AXES[axis][0](value), sets, shared)
         out = str(args.out / name)
         for setting in plan(variant):
             for method in args.methods.split(","):
