@@ -17,7 +17,9 @@ def test_waited_for_units_start_first_and_spans_are_recorded():
     spans: dict[str, tuple[float, float]] = {}
     results = run_units(units, "local", 2, spans=spans)
     assert set(results) == set(spans) == {u.key for u in units}
-    assert spans["pretrain"][0] <= min(spans[u.key][0] for u in fillers)
+    # it is submitted first; the unit handed to the other worker at the same moment may still
+    # start a few microseconds earlier in its own process, but no later filler can
+    assert sum(spans[u.key][0] < spans["pretrain"][0] for u in fillers) <= 1
     assert all(spans[c.key][0] >= spans["pretrain"][1] for c in cells)
     wall = max(e for _, e in spans.values()) - min(s for s, _ in spans.values())
     assert 0.3 < busy_fraction(spans, 2, wall) <= 1.0
