@@ -15,13 +15,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, get_args
+from typing import Any
 
 import numpy as np
 import torch
 
-from demoformer.config import PolicyConfig
-from demoformer.config.base import EarlyStop
+from demoformer.config import AdaptConfig, PolicyConfig
 from demoformer.data.imports import Episode, check_episodes
 from demoformer.data.store import Demo, normalization_stats, read_task_file, write_task_file
 from demoformer.envs.catalog import resolve_tasks
@@ -49,18 +48,6 @@ def as_demos(demos: Sequence[Any] | Any, task: str) -> list[Demo]:
         obs, actions = (d["obs"], d["actions"]) if isinstance(d, Mapping) else d
         episodes.append(Episode(f"demonstration {i}", obs, actions))
     return check_episodes(episodes, task)
-
-
-def check_adapt_options(steps: int, obs_noise: float, early_stop: str, eval_every: int) -> None:
-    """One-line errors for fine-tuning options out of range (the checks of ``AdaptConfig``)."""
-    if steps < 0:
-        raise UserError(f"steps must be at least 0, got {steps}")
-    if not obs_noise >= 0:
-        raise UserError(f"obs_noise must be at least 0, got {obs_noise}")
-    if early_stop not in get_args(EarlyStop):
-        raise UserError(f"early_stop must be one of {', '.join(get_args(EarlyStop))}")
-    if eval_every < 1:
-        raise UserError(f"eval_every must be at least 1, got {eval_every}")
 
 
 class FewShotPolicy:
@@ -134,7 +121,8 @@ class FewShotPolicy:
         task = resolve_tasks(task)[0] if task else self.task
         if task is None:
             raise UserError("adapt() needs task= (the Meta-World task the demonstrations show)")
-        check_adapt_options(steps, obs_noise, early_stop, eval_every)
+        # the adapt section's own checks (types, ranges, choices) give the one-line errors
+        AdaptConfig(steps=steps, obs_noise=obs_noise, early_stop=early_stop, eval_every=eval_every)
         demos = as_demos(demos, task)
         if self._fresh:
             self.module.set_normalization(*normalization_stats(demos))
