@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from demoformer.backends import Unit, busy_fraction, run_units
-from demoformer.config import Config
+from demoformer.config import CollectConfig, Config
+from demoformer.config.base import without_defaults
 from demoformer.data.collect import collect
 from demoformer.data.store import task_file
 from demoformer.errors import UserError
@@ -54,8 +55,7 @@ def _what(tree: dict) -> dict:
     del tree["grid"]["data"]
     tree["pretrain"] = without_default_later_options(tree["pretrain"])
     tree["adapt"] = without_default_adapt_options(tree["adapt"])
-    if not tree["collect"].get("action_noise"):
-        tree["collect"].pop("action_noise", None)
+    tree["collect"] = without_defaults(tree["collect"], CollectConfig(), ("action_noise",))
     return tree
 
 
