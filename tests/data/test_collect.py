@@ -15,6 +15,7 @@ import pytest
 
 from demoformer.config import CollectConfig
 from demoformer.data.collect import collect
+from demoformer.data.index import dataset_info, format_info, load_index
 from demoformer.data.sources import ExpertSource, check_same_origin
 from demoformer.data.store import read_task_file, task_file
 from demoformer.envs.factory import make_env, reset_to_seed
@@ -101,6 +102,9 @@ def test_action_noise_executes_noisy_actions_and_records_the_experts_clean_ones(
     collect(["reach-v3"], noisy, num_demos=2, workers=1, action_noise=0.5, progress_bar=False)
     demos, attrs = read_task_file(task_file(noisy, "reach-v3"))
     assert len(demos) == 2 and attrs["action_noise"] == 0.5
+    assert load_index(noisy)["tasks"]["reach-v3"]["action_noise"] == 0.5
+    (row,) = dataset_info(noisy)
+    assert row["action_noise"] == 0.5 and " 0.5 " in format_info([row]).splitlines()[1]
     expert = scripted_expert("reach-v3")
     for d in demos:
         assert all(np.array_equal(expert_action(expert, o), a) for o, a in zip(d.obs, d.actions))

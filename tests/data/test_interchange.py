@@ -43,6 +43,7 @@ def test_collect_export_import_round_trip(small_data, tmp_path, monkeypatch):
     assert seed == demos[0].seed
     assert np.array_equal(env.reset(seed=seed)[0], episode.observations[0])
     assert '"expert_kind": "scripted"' in dataset.storage.metadata["demoformer"]
+    assert '"action_noise": 0.0' in dataset.storage.metadata["demoformer"]
     assert run("import", root / "demoformer/reach-v3/scripted-v0", "--format", "minari",
                "--task", "reach-v3", "--out", back) == 0  # fmt: skip
     again, new_attrs = read_task_file(task_file(back, "reach-v3"))
@@ -52,6 +53,7 @@ def test_collect_export_import_round_trip(small_data, tmp_path, monkeypatch):
         assert np.array_equal(a.rewards, b.rewards)
     assert new_attrs["expert_kind"] == "imported"
     assert new_attrs["sources"][0]["exported_from"]["expert_kind"] == "scripted"
+    assert new_attrs["sources"][0]["exported_from"]["action_noise"] == 0.0
     assert run("export", small_data, "--out", root, "--tasks", "reach-v3") == 2  # exists
 
 

@@ -16,8 +16,8 @@ INDEX_NAME = "dataset.json"
 
 
 def build_index(out: Path) -> dict:
-    """The index of the task files in ``out``: per task, its file, demonstrations, attempts and
-    collection seed."""
+    """The index of the task files in ``out``: per task, its file, demonstrations, attempts,
+    collection seed and the action noise its expert ran with (DART; 0 for clean demonstrations)."""
     tasks = {}
     for path in sorted(out.glob(f"*{TASK_SUFFIX}")):
         lengths, attrs = read_task_lengths(path)
@@ -26,6 +26,7 @@ def build_index(out: Path) -> dict:
             num_demos=len(lengths),
             attempts=attrs.get("attempts"),
             collection_seed=attrs.get("collection_seed"),
+            action_noise=float(attrs.get("action_noise", 0.0)),
         )
     return {"schema_version": SCHEMA_VERSION, "tasks": tasks}
 
@@ -58,7 +59,8 @@ def load_index(data_dir: Path) -> dict:
 
 
 def dataset_info(data_dir: Path) -> list[dict]:
-    """Per task: demonstrations, mean and max length, expert success rate, schema version."""
+    """Per task: demonstrations, mean and max length, expert, its action noise (DART), success
+    rate and schema version."""
     data_dir = Path(data_dir)
     if not data_dir.is_dir():
         raise UserError(f"{data_dir}: no such dataset folder")
@@ -76,6 +78,7 @@ def dataset_info(data_dir: Path) -> list[dict]:
                 mean_length=sum(lengths) / max(count, 1),
                 max_length=max(lengths, default=0),
                 expert=attrs.get("expert_kind", "scripted"),
+                action_noise=float(attrs.get("action_noise", 0.0)),
                 expert_success=count / attempts,
                 schema_version=attrs["schema_version"],
             )
@@ -88,10 +91,11 @@ def dataset_info(data_dir: Path) -> list[dict]:
 def format_info(rows: list[dict]) -> str:
     """The table of ``demoformer info``: one line per task."""
     header = f"{'task':<28} {'demos':>6} {'mean len':>9} {'max len':>8} {'expert':>8}"
-    lines = [f"{header} {'expert ok':>10} schema"]
+    lines = [f"{header} {'noise':>6} {'expert ok':>10} schema"]
     for r in rows:
         lines.append(
             f"{r['task']:<28} {r['demos']:>6} {r['mean_length']:>9.1f} {r['max_length']:>8}"
-            f" {r['expert']:>8} {r['expert_success']:>10.1%} {r['schema_version']:>6}"
+            f" {r['expert']:>8} {r['action_noise']:>6g} {r['expert_success']:>10.1%}"
+            f" {r['schema_version']:>6}"
         )
     return "\n".join(lines)

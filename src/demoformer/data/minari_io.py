@@ -8,7 +8,9 @@ variation of seed ``s``), so ``recover_environment()`` rebuilds the task and eac
 ``seed`` its variation. Minari stores T + 1 observations per episode: the last one is found by
 replaying the actions from the seed (Meta-World is deterministic), or, for demonstrations whose
 replay does not give back their observations (imported ones), is the last observation repeated;
-the metadata ``demoformer`` entry says which, and records the task, expert, seeds and versions.
+the metadata ``demoformer`` entry says which, and records the task, expert, its action noise
+(DART demonstrations do not replay: their recorded actions are the expert's, not the executed
+ones), seeds and versions.
 """
 
 from __future__ import annotations
@@ -103,6 +105,7 @@ def _write_dataset(ident: str, task: str, demos: list[Demo], attrs: dict) -> Non
         )  # fmt: skip
     record = {k: attrs.get(k) for k in ("expert", "expert_kind", "expert_id", "collection_seed",
                                         "seed_rule", "category", "schema_version")}  # fmt: skip
+    record["action_noise"] = float(attrs.get("action_noise", 0.0))
     record |= dict(task=task, seeds=[int(d.seed) for d in demos], final_obs_replayed=replayed,
                    dataset_versions=attrs.get("package_versions"),
                    export_versions=package_versions())  # fmt: skip
@@ -180,5 +183,7 @@ def read_minari(src: Path) -> tuple[list[dict], dict]:
         raise UserError(f"{src}: not a readable Minari dataset ({err})") from None
     source = {"path": str(Path(src).resolve()), "format": "minari", "id": dataset.id}
     if ours:
-        source["exported_from"] = {k: ours.get(k) for k in ("expert", "expert_kind", "expert_id")}
+        source["exported_from"] = {
+            k: ours.get(k) for k in ("expert", "expert_kind", "expert_id", "action_noise")
+        }
     return episodes, source | {"task": task, "origin": dataset.id}
