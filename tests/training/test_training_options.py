@@ -15,10 +15,11 @@ import torch
 from demoformer.cli import main
 from demoformer.config import AdaptConfig, Config, PolicyConfig, PretrainConfig
 from demoformer.data.pairs import collate_pairs
-from demoformer.data.store import Demo, task_file, write_task_file
+from demoformer.data.store import Demo, normalization_stats, task_file, write_task_file
 from demoformer.errors import UserError
 from demoformer.io.tensors import load_tensors
 from demoformer.policies import build_policy
+from demoformer.policies.base import STD_FLOOR
 from demoformer.reproduce import run as run_module
 from demoformer.reproduce.grid import cell_config
 from demoformer.training import loo as loo_module
@@ -203,6 +204,27 @@ def test_loo_fine_tunes_like_plain_adapt_for_the_chosen_steps():
     assert single.metadata["steps"] == 5 and "K = 1" in single.metadata["early_stop"]["note"]
     with pytest.raises(UserError, match="early_stop"):
         policy().adapt(demos, 5, early_stop="best")
+
+
+def test_loo_folds_of_a_fresh_policy_normalise_by_their_own_training_demonstrations(monkeypatch):
+    demos, seen = toy_demos(4, 3), []
+
+    def loss(policy, pairs) -> float:
+        seen.append((policy.obs_mean.clone(), policy.obs_std.clone()))
+        return 1.0
+
+    monkeypatch.setattr(loo_module, "pairs_loss", loss)
+    fresh = FewShotPolicy.from_config(POLICY)
+    fresh.adapt(demos, 4, task="push-v3", early_stop="loo", eval_every=4, batch_size=4)
+    for j in range(3):
+        mean, std = normalization_stats([d for i, d in enumerate(demos) if i != j])
+        assert torch.allclose(seen[2 * j][0], torch.as_tensor(mean))  # step 0 of fold j
+        assert torch.allclose(seen[2 * j][1], torch.as_tensor(std).clamp_min(STD_FLOOR))
+    everything = torch.as_tensor(normalization_stats(demos)[0])
+    assert torch.allclose(fresh.module.obs_mean, everything)  # the final model sees all K
+    seen.clear()
+    fresh.adapt(demos, 4, early_stop="loo", eval_every=4, batch_size=4)  # not fresh any more
+    assert all(torch.equal(mean, fresh.module.obs_mean) for mean, _ in seen)
 
 
 def test_finetune_cli_takes_both_options_and_records_the_choice(toy_data, tmp_path):

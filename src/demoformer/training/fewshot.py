@@ -124,12 +124,13 @@ class FewShotPolicy:
         # the adapt section's own checks (types, ranges, choices) give the one-line errors
         AdaptConfig(steps=steps, obs_noise=obs_noise, early_stop=early_stop, eval_every=eval_every)
         demos = as_demos(demos, task)
-        if self._fresh:
+        fresh, self._fresh = self._fresh, False
+        if fresh:
             self.module.set_normalization(*normalization_stats(demos))
-            self._fresh = False
         options = dict(lr=lr, batch_size=batch_size, grad_clip=grad_clip, obs_noise=obs_noise)
         steps, stopping = choose_steps(self.module, demos, seed, early_stop=early_stop,
-                                       steps=steps, eval_every=eval_every, **options)  # fmt: skip
+                                       steps=steps, eval_every=eval_every, renormalize=fresh,
+                                       **options)  # fmt: skip
         self.losses = adapt(self.module, demos, np.random.default_rng(seed), steps=steps,
                             **options)  # fmt: skip
         source = self.metadata.get("run", self.metadata.get("pretrained_run"))

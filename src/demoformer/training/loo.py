@@ -2,7 +2,10 @@
 each of the first ``MAX_FOLDS`` demonstrations in turn is held out, a copy of the policy is
 fine-tuned on the others (with the same options as the final fine-tuning) and its L_bc on the
 held-out one, conditioned on each of the others, is measured every ``eval_every`` steps; the
-step count of lowest mean held-out loss over the folds is the one to fine-tune all K for."""
+step count of lowest mean held-out loss over the folds is the one to fine-tune all K for. A
+policy without pre-trained statistics (``--init random``) takes its observation normalisation
+from the K demonstrations; each fold then takes it from its own training demonstrations, so
+that the held-out one leaks into nothing."""
 
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from demoformer.data.store import Demo
+from demoformer.data.store import Demo, normalization_stats
 from demoformer.errors import UserError
 from demoformer.training.adapt import adapt, heldout_pairs, pairs_loss
 
@@ -28,12 +31,15 @@ def eval_points(steps: int, eval_every: int) -> list[int]:
 
 def fold_curve(
     scratch: torch.nn.Module, policy: torch.nn.Module, demos: Sequence[Demo], j: int, seed: int,
-    points: list[int], **adapt_options,
+    points: list[int], renormalize: bool = False, **adapt_options,
 ) -> list[float]:  # fmt: skip
     """Held-out L_bc at each of ``points`` of a copy of ``policy`` (in ``scratch``) fine-tuned
-    on ``demos`` less the j-th, measured on the j-th imitated, conditioned on each of the others."""
+    on ``demos`` less the j-th, measured on the j-th imitated, conditioned on each of the others
+    (``renormalize``: the copy's normalisation statistics are those of the others)."""
     scratch.load_state_dict(policy.state_dict())
     others = [d for i, d in enumerate(demos) if i != j]
+    if renormalize:
+        scratch.set_normalization(*normalization_stats(others))
     pairs = heldout_pairs(others, [demos[j]])
     losses = {0: pairs_loss(scratch, pairs)}
 
@@ -48,11 +54,12 @@ def fold_curve(
 
 def loo_steps(
     policy: torch.nn.Module, demos: Sequence[Demo], seed: int, *, steps: int, eval_every: int,
-    **adapt_options,
+    renormalize: bool = False, **adapt_options,
 ) -> tuple[int, list[dict]]:  # fmt: skip
     """The fine-tuning step count (of ``eval_points``) of lowest held-out L_bc averaged over the
     leave-one-out folds, and that curve as ``[{"step", "loss"}]``. Needs K >= 2; ``policy`` and
-    torch's global generator are left as they were, so fine-tuning after it is unchanged."""
+    torch's global generator are left as they were, so fine-tuning after it is unchanged.
+    ``renormalize``: ``policy``'s statistics came from ``demos``, so each fold recomputes them."""
     if len(demos) < 2:
         raise UserError("leave-one-out early stopping needs at least 2 demonstrations")
     points = eval_points(steps, eval_every)
@@ -60,7 +67,7 @@ def loo_steps(
     device = next(policy.parameters()).device
     with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
         curves = [
-            fold_curve(scratch, policy, demos, j, seed, points, **adapt_options)
+            fold_curve(scratch, policy, demos, j, seed, points, renormalize, **adapt_options)
             for j in range(min(len(demos), MAX_FOLDS))
         ]
     mean = np.mean(curves, axis=0)
