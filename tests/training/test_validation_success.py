@@ -1,0 +1,120 @@
+"""Early stopping of pre-training on closed-loop validation success
+(``pretrain.validation.criterion=success``), with scripted validators: the weights of the
+highest success are kept, ties go to the loss, a killed run resumes to the same run, and a
+missing validator is a one-line error. Toy demonstrations, no simulator."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from demoformer.config import Config, PretrainConfig
+from demoformer.errors import UserError
+from demoformer.reproduce import run as run_module
+from demoformer.training.early_stopping import EarlyStopping
+from demoformer.training.pretrain import train, without_default_later_options
+
+
+def scripted_success(values: list[float]):
+    """A validator that returns ``values`` in turn (one per validation task and validation)
+    and records the tasks and demonstration counts it was asked about."""
+    calls = []
+
+    def success(policy, task, demos) -> float:
+        calls.append((task, len(demos)))
+        return values[len(calls) - 1]
+
+    return success, calls
+
+
+def metrics(run) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def success_config(toys, data, out, **pretrain) -> Config:
+    """A multitask pre-training early-stopped on success (patience off)."""
+    config = toys.pretrain_config(data, out, method="multitask", patience=0, **pretrain)
+    return config.override({"pretrain.validation.criterion": "success"})
+
+
+def test_success_criterion_keeps_the_weights_of_the_highest_success(toys, toy_data, tmp_path):
+    # per validation (steps 6, 12, 18, 24), the two validation tasks' success: means .25 .75 .5 .5
+    success, calls = scripted_success([0.0, 0.5, 1.0, 0.5, 0.5, 0.5, 0.25, 0.75])
+    run = train(success_config(toys, toy_data, tmp_path / "long", steps=24), progress_bar=False,
+                validation_success=success)  # fmt: skip
+    assert calls == [(t, 2) for _ in range(4) for t in toys.TASKS[2:]]
+    vals = [r for r in metrics(run) if "val_loss" in r]
+    assert [r["val_success"] for r in vals] == [0.25, 0.75, 0.5, 0.5]
+    assert vals[1]["val_success_per_task"] == dict(zip(toys.TASKS[2:], [1.0, 0.5], strict=True))
+    assert [r["best"] for r in vals] == [True, True, False, False]
+    done = metrics(run)[-1]
+    assert (done["best_step"], done["best_val_success"]) == (12, 0.75)
+    assert done["best_val_loss"] == vals[1]["val_loss"]
+    short, _ = scripted_success([0.0, 0.5, 1.0, 0.5])
+    at_12 = train(success_config(toys, toy_data, tmp_path / "short", steps=12), progress_bar=False,
+                  validation_success=short)  # fmt: skip
+    assert toys.same(
+        toys.weights(run), toys.weights(at_12)
+    )  # the kept weights are those of step 12
+    saved = json.loads((run / "config.json").read_text())["pretrain"]["validation"]
+    assert saved["criterion"] == "success" and "episodes" not in saved
+
+
+def test_success_ties_are_broken_by_the_loss_and_the_state_round_trips():
+    stopper = EarlyStopping(patience=0, criterion="success")
+    for step, (loss, success) in enumerate([(1.0, 0.5), (0.5, 0.25), (2.0, 0.5), (0.8, 0.5)]):
+        stopper.update(step, loss, {"w": torch.tensor([float(step)])}, success)
+    assert [h["best"] for h in stopper.history] == [True, False, False, True]
+    assert [h["val_success"] for h in stopper.history] == [0.5, 0.25, 0.5, 0.5]
+    assert (stopper.best_step, stopper.best_success, stopper.best_loss) == (3, 0.5, 0.8)
+    restored = EarlyStopping(patience=0, criterion="success")
+    restored.load_json(json.loads(json.dumps(stopper.to_json())), stopper.best_weights)
+    assert not restored.improves(0.9, 0.5) and restored.improves(0.7, 0.5)
+    assert "best_success" not in EarlyStopping(patience=0).to_json()
+
+
+def fingerprint(policy, task: str) -> tuple[str, bytes]:
+    """The task and the adapted weights' bytes: equal exactly when a validation is repeated."""
+    return task, b"".join(p.detach().numpy().tobytes() for p in policy.parameters())
+
+
+def test_success_criterion_resumes_to_the_same_run(toys, toy_data, tmp_path, monkeypatch):
+    scripted, _ = scripted_success([0.75, 0.75, 0.5, 0.5, 0.5, 0.5])  # best: the first
+    seen = {}
+
+    def recording(policy, task, demos) -> float:
+        seen[fingerprint(policy, task)] = scripted(policy, task, demos)
+        return seen[fingerprint(policy, task)]
+
+    def replay(policy, task, demos) -> float:  # the same success for the same adapted copy
+        return seen[fingerprint(policy, task)]
+
+    whole = train(success_config(toys, toy_data, tmp_path / "a", steps=18), progress_bar=False,
+                  validation_success=recording)  # fmt: skip
+    assert metrics(whole)[-1]["best_step"] == 6
+    toys.die_after(monkeypatch, 14)  # after the checkpoint at step 12
+    config = success_config(toys, toy_data, tmp_path / "b", steps=18)
+    with pytest.raises(toys.Interrupt):
+        train(config, progress_bar=False, validation_success=replay)
+    monkeypatch.undo()
+    resumed = train(config.override({"pretrain.resume": True}), progress_bar=False,
+                    validation_success=replay)  # fmt: skip
+    assert toys.same(toys.weights(whole), toys.weights(resumed))
+    assert (whole / "metrics.jsonl").read_text() == (resumed / "metrics.jsonl").read_text()
+
+
+def test_success_criterion_without_a_validator_is_a_one_line_error(toys, toy_data, tmp_path):
+    with pytest.raises(UserError, match="success validator") as error:
+        train(success_config(toys, toy_data, tmp_path / "run"), progress_bar=False)
+    assert "\n" not in str(error.value) and not (tmp_path / "run").exists()
+    plain = without_default_later_options(dataclasses.asdict(PretrainConfig()))
+    assert not {"criterion", "episodes", "max_steps"} & set(plain["validation"])
+    old = dataclasses.asdict(Config())
+    for name in ("criterion", "episodes", "max_steps"):  # saved before the options existed
+        del old["pretrain"]["validation"][name]
+    assert run_module._what(old) == run_module._what(dataclasses.asdict(Config()))
+    by_success = Config().override({"pretrain.validation.criterion": "success"})
+    assert run_module._what(old) != run_module._what(dataclasses.asdict(by_success))
