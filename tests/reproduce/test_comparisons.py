@@ -49,6 +49,11 @@ def test_report_pairs_arms_episode_by_episode_and_counts_phases(tmp_path) -> Non
         for seed in (0, 1)
     ] + [
         _cell(tmp_path, "random", "mlp", seed, [True] * 4 + [False] * 16) for seed in (0, 1)
+    ] + [
+        _cell(tmp_path, "multitask", "transformer", seed, [True, False] * 9 + [True] * 2)
+        for seed in (0, 1)
+    ] + [
+        _cell(tmp_path, "reptile", "lstm", seed, [True] * 17 + [False] * 3) for seed in (0, 1)
     ]  # fmt: skip
     episodes = load_episodes(tmp_path, rows)
     assert len(episodes[SETTING, "reptile", "transformer", 5]) == 40
@@ -59,3 +64,9 @@ def test_report_pairs_arms_episode_by_episode_and_counts_phases(tmp_path) -> Non
     write_results(tmp_path / "results.csv", rows)
     report = write_report(tmp_path).read_text()
     assert "Paired differences" in report and "Where episodes end" in report
+    # the findings word each comparison by its paired interval: ahead only when it excludes 0
+    assert ("At K=5, Reptile Transformer reaches 90.0 ± 0.0% and Multi-Task Transformer "
+            "55.0 ± 0.0%: paired difference +35.0 points [") in report  # fmt: skip
+    assert "over 40 episodes, so Reptile Transformer is ahead." in report
+    assert "and Reptile LSTM 85.0 ± 0.0%: paired difference +5.0 points [" in report
+    assert "over 40 episodes, within noise." in report and "untested" not in report

@@ -159,13 +159,14 @@ def test_write_report(tmp_path):
     assert "| reach-to-pick-place | reptile | transformer | 60.0 ± 5.0 | 80.0 ± 5.0 |" in text
     assert "| reach-to-pick-place | pick-place-v3 | reptile | transformer | 55.0 | 75.0 |" in text
     assert text.index("| within-push |") < text.index("| reach-to-pick-place |")
+    untested = "(no per-episode records to pair: the difference is untested)."
     assert (
         "At K=1, Reptile Transformer reaches 60.0 ± 5.0%, above Random init Transformer at "
-        "20.0 ± 5.0%." in text
+        f"20.0 ± 5.0% {untested}" in text
     )
     assert (
-        "At K=1, Reptile Transformer reaches 60.0 ± 5.0%, above Reptile LSTM at 40.0 ± 5.0%."
-        in text
+        f"At K=1, Reptile Transformer reaches 60.0 ± 5.0%, above Reptile LSTM at 40.0 ± 5.0% "
+        f"{untested}" in text
     )
     assert "The best mean success is 80.0% (Reptile Transformer, K=5)." in text
     # Within Push (+0.2): pick-place-wall-v3 reaches 1.0 on both seeds at K=5, for Reptile only.

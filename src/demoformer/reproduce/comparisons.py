@@ -68,6 +68,19 @@ def verdict(diff: dict[str, float]) -> str:
     return "A > B" if diff["low"] > 0 else "A < B" if diff["high"] < 0 else "no difference"
 
 
+def paired(episodes: Episodes, setting: str, a: tuple, b: tuple, k: int) -> dict | None:
+    """The paired difference of success of arm ``a`` over arm ``b`` (each ``(init, arch)``) at
+    K over the episodes both ran, or None when they share none."""
+    first, second = episodes.get((setting, *a, k)), episodes.get((setting, *b, k))
+    shared = sorted(set(first or ()) & set(second or ()))
+    if not shared:
+        return None
+    return paired_difference(
+        np.array([first[e]["success"] for e in shared]),
+        np.array([second[e]["success"] for e in shared]),
+    )
+
+
 def paired_table(episodes: Episodes) -> str:
     """Markdown rows: per setting, K and pair of arms, the paired difference of success."""
     lines = [
@@ -79,14 +92,9 @@ def paired_table(episodes: Episodes) -> str:
     )
     for setting, k in cells:
         for a, b in PAIRS:
-            first, second = episodes.get((setting, *a, k)), episodes.get((setting, *b, k))
-            shared = sorted(set(first or ()) & set(second or ()))
-            if not shared:
+            d = paired(episodes, setting, a, b, k)
+            if d is None:
                 continue
-            d = paired_difference(
-                np.array([first[e]["success"] for e in shared]),
-                np.array([second[e]["success"] for e in shared]),
-            )
             lines.append(
                 f"| {SETTING_TITLES.get(setting, setting)} | {k} | {arm_label(*a)} | "
                 f"{arm_label(*b)} | "

@@ -12,7 +12,14 @@ from typing import Any
 
 from demoformer.errors import UserError
 from demoformer.io.atomic import write_bytes_atomic
-from demoformer.reproduce.comparisons import failure_table, load_episodes, paired_table
+from demoformer.reproduce.comparisons import (
+    Episodes,
+    failure_table,
+    load_episodes,
+    paired,
+    paired_table,
+    verdict,
+)
 from demoformer.reproduce.figures import figure1, figure2, learning_curves
 from demoformer.reproduce.results import (
     CELL,
@@ -29,9 +36,10 @@ ML_NOTE = (
     "adaptation is from demonstrations, which is not Meta-World's meta-RL protocol."
 )
 PAPER_CLAIMS = (
-    "The paper reports that Reptile initialisation beats random initialisation, that the "
-    "transformer beats the LSTM, and 100% success on a new task with fewer than 15 "
-    "demonstrations. Here:"
+    "The paper reports that Reptile initialisation beats random initialisation and multi-task "
+    "pre-training (most at small K), that the transformer beats the LSTM, and 100% success on "
+    "a new task with fewer than 15 demonstrations. Here (an arm is ahead only where the 95% "
+    "interval of the paired difference excludes zero):"
 )
 REPORT_TEMPLATE = """\
 # Reproduction: Transformer-based Meta-Imitation Learning for Robotic Manipulation
@@ -72,11 +80,10 @@ the object never rose 3 cm), *place* (grasped, and lifted where needed, but neve
 """
 
 
-def comparisons(directory: Path, rows: list[dict[str, Any]]) -> str:
-    """The paired-difference and failure-phase sections, from the cells' ``eval.json``."""
-    episodes = load_episodes(directory, rows)
-    paired, failures = paired_table(episodes), failure_table(episodes)
-    return (PAIRED.format(table=paired) if paired else "") + (
+def comparisons(episodes: Episodes) -> str:
+    """The paired-difference and failure-phase sections, from the cells' episodes."""
+    pairs, failures = paired_table(episodes), failure_table(episodes)
+    return (PAIRED.format(table=pairs) if pairs else "") + (
         FAILURES.format(table=failures) if failures else ""
     )
 
@@ -112,28 +119,50 @@ def markdown_tables(rows: list[dict[str, Any]]) -> str:
     )
 
 
-def _compare(cells: dict[tuple, dict], setting: str, other: tuple[str, str], k: int) -> str | None:
-    """A sentence comparing Reptile Transformer with ``other`` at K, or None if either is absent."""
-    a, b = cells.get((setting, "reptile", "transformer", k)), cells.get((setting, *other, k))
+VERDICTS = {"A > B": "so Reptile Transformer is ahead", "A < B": "so Reptile Transformer is "
+            "behind", "no difference": "within noise"}  # fmt: skip
+"""How a finding words a paired verdict on Reptile Transformer against the other arm."""
+
+
+def _compare(
+    cells: dict[tuple, dict], episodes: Episodes, setting: str, other: tuple[str, str], k: int
+) -> str | None:
+    """A sentence comparing Reptile Transformer with ``other`` at K, or None if either is absent:
+    with per-episode records, their paired difference and whether its 95% interval excludes
+    zero (only then is one arm said to be ahead); without, the means only, said to be untested."""
+    reptile = ("reptile", "transformer")
+    a, b = cells.get((setting, *reptile, k)), cells.get((setting, *other, k))
     if a is None or b is None:
         return None
-    verb = "above" if a["mean"] > b["mean"] else "below" if a["mean"] < b["mean"] else "equal to"
+    start = f"At K={k}, Reptile Transformer reaches {_mean_std(a)}%"
+    d = paired(episodes, setting, reptile, other, k)
+    if d is None:
+        verb = (
+            "above" if a["mean"] > b["mean"] else "below" if a["mean"] < b["mean"] else "equal to"
+        )
+        return (f"{start}, {verb} {arm_label(*other)} at {_mean_std(b)}% (no per-episode "
+                "records to pair: the difference is untested).")  # fmt: skip
     return (
-        f"At K={k}, Reptile Transformer reaches {_mean_std(a)}%, {verb} "
-        f"{arm_label(*other)} at {_mean_std(b)}%."
+        f"{start} and {arm_label(*other)} {_mean_std(b)}%: paired difference "
+        f"{100 * d['mean']:+.1f} points [{100 * d['low']:+.1f}, {100 * d['high']:+.1f}] over "
+        f"{d['n']} episodes, {VERDICTS[verdict(d)]}."
     )
 
 
-def findings(rows: list[dict[str, Any]]) -> str:
-    """Facts computed from the results, per setting, to set against the paper's claims."""
+def findings(rows: list[dict[str, Any]], episodes: Episodes | None = None) -> str:
+    """Facts computed from the results (and the cells' episodes, to test differences), per
+    setting, to set against the paper's claims."""
+    episodes = episodes or {}
     cells = {tuple(c[key] for key in CELL): c for c in aggregate(rows)}
     tasks = per_task(rows)
     out = [PAPER_CLAIMS if cells else "There are no results rows.", ""]
     for setting in dict.fromkeys(s for s, *_ in cells):
         ks = sorted({k for s, _, _, k in cells if s == setting})
         few = [k for k in (1, 5) if k in ks] or ks[:1]
-        lines = [_compare(cells, setting, ("random", "transformer"), k) for k in few]
-        lines.append(_compare(cells, setting, ("reptile", "lstm"), ks[0]))
+        lines = [_compare(cells, episodes, setting, arm, k)
+                 for arm in (("random", "transformer"), ("multitask", "transformer"))
+                 for k in few]  # fmt: skip
+        lines.append(_compare(cells, episodes, setting, ("reptile", "lstm"), ks[0]))
         best = max((c for c in cells.values() if c["setting"] == setting), key=lambda c: c["mean"])
         arm = arm_label(best["init"], best["arch"])
         lines.append(f"The best mean success is {_pct(best['mean'])}% ({arm}, K={best['k']}).")
@@ -179,12 +208,13 @@ def write_report(directory: str | Path) -> Path:
     validation losses) and REPORT.md into ``directory``; return REPORT.md's path."""
     directory = Path(directory)
     rows, run = load_results(directory), _run_section(directory)
+    episodes = load_episodes(directory, rows)
     figure1(rows, directory / "figure1.png")
     figure2(rows, directory / "figure2.png")
     curves = CURVES if learning_curves(directory, directory / "learning_curves.png") else ""
     text = REPORT_TEMPLATE.format(run=run, curves=curves, tables=markdown_tables(rows),
-                                  comparisons=comparisons(directory, rows),
-                                  findings=findings(rows))  # fmt: skip
+                                  comparisons=comparisons(episodes),
+                                  findings=findings(rows, episodes))  # fmt: skip
     path = directory / "REPORT.md"
     write_bytes_atomic(path, text.encode("utf-8"))
     return path
