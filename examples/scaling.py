@@ -10,7 +10,11 @@ the README's table.
 Usage:
     python examples/scaling.py OUT [--axes demos,steps,width] [--seeds 0] [--episodes 40] \
         [--settings within-push,push-to-pick-place] [--methods multitask,reptile] \
-        [--figure docs/scaling.png] [--set SECTION.FIELD=VALUE ...]
+        [--figure docs/scaling.png] [--keep docs/scaling.json] [--set SECTION.FIELD=VALUE ...]
+
+``--keep FILE`` carries over the rows of an earlier ``scaling.json`` (another machine's, say)
+that this run does not measure (other axes, settings or methods), so that one table and figure
+hold the whole study; a row this run measures again is replaced.
 
 An axis may name its values: ``--axes demos,width:64/128`` (the default: all three of each).
 """
@@ -86,6 +90,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--figure", type=Path, default=Path("docs/scaling.png"))
     parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
+    parser.add_argument("--keep", type=Path, help="an earlier scaling.json whose rows to keep")
     args = parser.parse_args()
     chosen = {a.partition(":")[0]: a.partition(":")[2] for a in args.axes.split(",")}
     axes = list(chosen)
@@ -124,10 +129,23 @@ def main() -> None:
         table.append(dict(axis=axis, value=value, setting=setting, method=method,
                           **pooled_success(cells), val_loss=sum(val_loss) / len(val_loss),
                           compute=flops / unit_compute, seeds=len(seeds), k=args.k))  # fmt: skip
-    write_json(args.out / "scaling.json", {"rows": table, "command": vars(args) | {
-        "out": str(args.out), "figure": str(args.figure)}})  # fmt: skip
+    command = vars(args) | {"out": str(args.out), "figure": str(args.figure), "keep": None}
+    if args.keep:  # the kept rows' own command goes with them
+        table = kept_rows(args.keep, table) + table
+        earlier = json.loads(args.keep.read_text())
+        command["keep"] = {"file": str(args.keep), "command": earlier.get("command")}
+    write_json(args.out / "scaling.json", {"rows": table, "command": command})
     plot(table, args.figure)
     print_table(table)
+
+
+def kept_rows(path: Path, table: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of the earlier study at ``path`` that ``table`` does not measure again (same
+    axis, value, setting and method), in their order."""
+    point = ("axis", "value", "setting", "method")
+    measured = {tuple(r[k] for k in point) for r in table}
+    rows = json.loads(path.read_text())["rows"]
+    return [r for r in rows if tuple(r[k] for k in point) not in measured]
 
 
 def plot(table: list[dict[str, Any]], path: Path) -> None:
