@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from demoformer.config.args import parse_sets
+from demoformer.errors import run_script
 from demoformer.reproduce.grid import dart_data
 from demoformer.reproduce.profiles import build_config, plan
 from demoformer.reproduce.run import collect_grid_data
@@ -85,4 +86,4 @@ def variance_split(rows: list[dict]) -> dict[str, dict[str, float]]:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

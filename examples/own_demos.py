@@ -21,6 +21,7 @@ import numpy as np
 import demoformer
 from demoformer.config import PolicyConfig
 from demoformer.envs.gym_env import SeededMetaWorldEnv
+from demoformer.errors import run_script
 from demoformer.experts import make_expert
 
 
@@ -79,4 +80,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -26,6 +26,7 @@ import numpy as np
 
 from demoformer.config import Config
 from demoformer.config.args import from_dict, override
+from demoformer.errors import run_script
 from demoformer.io.atomic import read_json, write_json
 from demoformer.reproduce.profiles import plan
 from demoformer.reproduce.results import META_FILE, load_results, pretrain_dir
@@ -112,4 +113,4 @@ def row(name: str, cols: dict[str, list[float]]) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -30,6 +30,7 @@ from pathlib import Path
 
 import torch
 
+from demoformer.errors import run_script
 from demoformer.io.tensors import load_tensors
 
 RESTART_S = 5.0
@@ -111,4 +112,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from demoformer.config.args import override, parse_sets
+from demoformer.errors import run_script
 from demoformer.io.atomic import write_json
 from demoformer.policies import build_policy
 from demoformer.reproduce.grid import dart_data
@@ -196,4 +197,4 @@ def print_table(table: list[dict[str, Any]]) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

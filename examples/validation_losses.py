@@ -13,6 +13,7 @@ import torch
 from demoformer.config import PolicyConfig, PretrainConfig
 from demoformer.config.args import from_dict
 from demoformer.data.store import DemoDataset, normalization_stats
+from demoformer.errors import run_script
 from demoformer.io.atomic import read_json
 from demoformer.policies import build_policy
 from demoformer.training.early_stopping import ValidationData, validation_loss
@@ -49,4 +50,4 @@ def main(out: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    run_script(lambda: main(sys.argv[1]))

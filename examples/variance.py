@@ -17,6 +17,7 @@ from collections import defaultdict
 
 import numpy as np
 
+from demoformer.errors import run_script
 from demoformer.reproduce.results import load_results
 
 
@@ -73,4 +74,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import h5py
 import pytest
@@ -100,3 +101,11 @@ def test_tasks_command_does_not_import_torch():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_example_scripts_end_bad_input_with_one_line_and_exit_2(tmp_path):
+    script = Path(__file__).parents[1] / "examples" / "variance.py"
+    out = subprocess.run([sys.executable, str(script), str(tmp_path / "none")],
+                         capture_output=True, text=True)  # fmt: skip
+    assert out.returncode == 2 and out.stderr.count("\n") == 1
+    assert out.stderr.startswith("variance.py: error: ") and "results.csv" in out.stderr
