@@ -16,6 +16,7 @@ from tqdm import tqdm
 
 from demoformer.config import BACKENDS
 from demoformer.errors import UserError
+from demoformer.io.process import die_with_parent
 
 
 @dataclass
@@ -32,7 +33,8 @@ class _Local:
     """A process pool over the machine's cores."""
 
     def __init__(self, workers: int):
-        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=die_with_parent)  # fmt: skip
 
     def submit(self, unit: Unit):
         return self.pool.submit(_call, unit.fn, unit.args)

@@ -32,6 +32,7 @@ from demoformer.experts import make_expert
 from demoformer.experts.scripted import run_expert_episode
 from demoformer.io.atomic import remove_stale_temporaries
 from demoformer.io.lock import folder_lock
+from demoformer.io.process import die_with_parent
 
 CHUNK = 4
 FLUSH_SECONDS = 15.0
@@ -77,8 +78,10 @@ _WORKER_CACHE: dict[tuple, tuple] = {}
 
 
 def _ignore_sigint() -> None:
-    """Workers leave Ctrl-C to the main process, which saves what is complete and stops."""
+    """Workers leave Ctrl-C to the main process, which saves what is complete and stops, and
+    end with it if it is killed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent()
 
 
 def _collect_chunk(

@@ -15,6 +15,7 @@ import torch
 from demoformer.envs.factory import make_envs
 from demoformer.evaluation.finetuned import load_run
 from demoformer.evaluation.rollout import add_stats, rollout
+from demoformer.io.process import die_with_parent
 
 
 @contextmanager
@@ -57,8 +58,10 @@ _POOL: dict = {}
 
 
 def _init_worker(counter) -> None:
-    """Pool initializer: keep the shared batch counter, use one torch thread."""
+    """Pool initializer: keep the shared batch counter, use one torch thread, and end with
+    the evaluation that started the pool."""
     global _COUNTER
+    die_with_parent()
     _COUNTER = counter
     torch.set_num_threads(1)
 
