@@ -11,7 +11,7 @@ class UserError(Exception):
 
 
 def run_script(main: Callable[[], object]) -> None:
-    """Run an example or benchmark script's ``main`` as the command line runs a subcommand: a
+    """Run an example script's ``main`` as the command line runs a subcommand: a
     ``UserError`` ends it with one line on stderr and exit status 2, not a traceback."""
     try:
         main()
