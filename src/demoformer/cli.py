@@ -175,10 +175,26 @@ def cmd_reproduce(p: argparse.ArgumentParser) -> None:
 
 @command
 def cmd_report(p: argparse.ArgumentParser) -> None:
-    """Write figures, tables and REPORT.md from a results folder."""
-    p.add_argument("results", type=Path, help="folder holding results.csv")
+    """Write figures, tables and REPORT.md from a results folder (or from several, merged)."""
+    p.add_argument("results", type=Path, help="folder holding results.csv (with --merge: to write)")
+    p.add_argument(
+        "--merge",
+        type=Path,
+        nargs="+",
+        metavar="RUN",
+        default=[],
+        help="reproductions of one configuration run in parts (e.g. one setting a folder): "
+        "merge their results, episodes and learning curves into RESULTS",
+    )
 
     def run(args) -> None:
+        if args.merge:
+            from demoformer.io.lock import folder_lock
+            from demoformer.reproduce.merge import merge_runs
+
+            with folder_lock(args.results, "report"):
+                print(f"report written to {merge_runs(args.results, args.merge)}")
+            return
         from demoformer.reproduce.report import write_report
 
         print(f"report written to {write_report(args.results)}")

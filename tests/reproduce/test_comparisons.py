@@ -14,8 +14,7 @@ from demoformer.reproduce.comparisons import (
     verdict,
 )
 from demoformer.reproduce.report import write_report
-from demoformer.reproduce.results import COLUMNS, cell_dir
-from demoformer.reproduce.run import write_results
+from demoformer.reproduce.results import COLUMNS, cell_dir, write_results
 
 SETTING, TASK = "push-to-pick-place", "pick-place-v3"
 

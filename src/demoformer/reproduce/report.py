@@ -199,6 +199,9 @@ def _run_section(directory: Path) -> str:
         f"- Started: {meta.get('started') or 'unknown'}; finished: "
         f"{meta.get('finished') or 'not recorded (the run may not have finished)'}",
     ]
+    for part in meta.get("merged_from") or []:
+        minutes = f"{part['wall_time_s'] / 60:.1f} min" if part.get("wall_time_s") else "unknown"
+        lines.append(f"- Merged from `{part.get('folder')}`: `{part.get('command')}`, {minutes}")
     sizes = json.dumps(meta.get("config", {}), indent=2, sort_keys=True)
     return "\n".join(lines) + f"\n\nResolved configuration:\n\n```json\n{sizes}\n```\n"
 

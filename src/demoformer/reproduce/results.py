@@ -8,6 +8,7 @@ over the test tasks), as population standard deviation (numpy's ``ddof=0``).
 from __future__ import annotations
 
 import csv
+import io
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from demoformer.errors import UserError
+from demoformer.io.atomic import write_bytes_atomic
 
 RESULTS_FILE = "results.csv"
 META_FILE = "reproduce.json"
@@ -49,6 +51,16 @@ def pretrain_dir(out: Path, setting: str, method: str, arch: str, seed: int) -> 
 def cell_dir(out: Path, setting: str, init: str, arch: str, k: int, seed: int, task: str) -> Path:
     """Run folder of one fine-tune-and-evaluate cell."""
     return out / "cells" / setting / f"{init}-{arch}" / f"k{k}" / f"seed{seed}" / task
+
+
+def write_results(path: Path, rows: list[dict]) -> None:
+    """Write ``results.csv`` (one row per cell, in grid order) atomically."""
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in sorted(rows, key=lambda r: tuple(str(r[c]) for c in COLUMNS[:6])):
+        writer.writerow({c: row[c] for c in COLUMNS})
+    write_bytes_atomic(path, buffer.getvalue().encode())
 
 
 def load_results(directory: str | Path) -> list[dict[str, Any]]:

@@ -4,9 +4,7 @@ cores or on Ray, and writes ``results.csv`` and the report. A re-run skips finis
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import os
 import shlex
 import sys
@@ -21,29 +19,19 @@ from demoformer.config.base import without_defaults
 from demoformer.data.collect import collect
 from demoformer.data.store import task_file
 from demoformer.errors import UserError
-from demoformer.io.atomic import read_json, write_bytes_atomic, write_json
+from demoformer.io.atomic import read_json, write_json
 from demoformer.io.lock import folder_lock
 from demoformer.io.platform import package_versions
 from demoformer.reproduce.grid import dart_data, grid, run_cell
 from demoformer.reproduce.profiles import plan
 from demoformer.reproduce.report import write_report
-from demoformer.reproduce.results import COLUMNS, META_FILE, RESULTS_FILE
+from demoformer.reproduce.results import META_FILE, RESULTS_FILE, write_results
 from demoformer.training.finetune import without_default_adapt_options
 from demoformer.training.pretrain import without_default_later_options
 
 WHERE = ("parallel",)
 """Sections that say where units run, not what they compute: a resumed reproduction may change
 them."""
-
-
-def write_results(path: Path, rows: list[dict]) -> None:
-    """Write ``results.csv`` (one row per cell, in grid order) atomically."""
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
-    writer.writeheader()
-    for row in sorted(rows, key=lambda r: tuple(str(r[c]) for c in COLUMNS[:6])):
-        writer.writerow({c: row[c] for c in COLUMNS})
-    write_bytes_atomic(path, buffer.getvalue().encode())
 
 
 def _what(tree: dict) -> dict:
