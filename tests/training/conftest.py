@@ -96,17 +96,24 @@ class Toys:
     Interrupt = Interrupt
 
     @staticmethod
-    def demos(seed: int, count: int = 4, task: str = "push-v3") -> list[Demo]:
-        """Demonstrations of 5-15 steps whose actions are one fixed function of the
+    def demos(seed: int, count: int = 4, task: str = "push-v3", longest: int = 15) -> list[Demo]:
+        """Demonstrations of 5 to ``longest`` steps whose actions are one fixed function of the
         observation."""
         rng = np.random.default_rng(seed)
         weights = rng.normal(size=(39, 4)).astype(np.float32) / 6
         demos = []
         for i in range(count):
-            obs = rng.normal(size=(int(rng.integers(5, 16)), 39)).astype(np.float32)
+            obs = rng.normal(size=(int(rng.integers(5, longest + 1)), 39)).astype(np.float32)
             actions = np.tanh(obs @ weights)
             demos.append(Demo(obs, actions, np.zeros(len(obs), np.float32), i, task))
         return demos
+
+    @staticmethod
+    def tasks(seed: int = 0, tasks: int = 2, count: int = 5) -> dict[str, list[Demo]]:
+        """Toy tasks ``task0``, ``task1``, ...: demonstrations of 5-25 steps (padded batches),
+        one function a task."""
+        return {f"task{t}": Toys.demos(seed + 100 * t, count, f"task{t}", longest=25)
+                for t in range(tasks)}  # fmt: skip
 
     @staticmethod
     def pretrain_config(data, out, **pretrain) -> Config:

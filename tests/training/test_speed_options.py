@@ -10,34 +10,17 @@ import numpy as np
 import pytest
 import torch
 
-from demoformer.config import PolicyConfig, PretrainConfig
+from demoformer.config import PretrainConfig
 from demoformer.data.pairs import PackedDemos, PairSampler, collate_pairs
-from demoformer.data.store import Demo, write_task_file
+from demoformer.data.store import write_task_file
 from demoformer.policies import build_policy
 from demoformer.training.adapt import make_adam, optimizer_step
 from demoformer.training.loss import TrainingLoss, batch_loss
 from demoformer.training.pretrain import LATER_OPTIONS, without_default_later_options
 
-POLICY = PolicyConfig(d_model=16, n_heads=2, d_ff=32, max_demo_tokens=8)
 
-
-def toy_tasks(seed: int = 0, tasks: int = 2, demos: int = 5) -> dict[str, list[Demo]]:
-    """Demonstrations of 5-25 steps whose actions are a fixed function of the observation, one
-    function a task (so there is something to learn)."""
-    rng = np.random.default_rng(seed)
-    out = {}
-    for t in range(tasks):
-        weights = rng.normal(size=(39, 4)).astype(np.float32) / 6
-        out[f"task{t}"] = []
-        for i in range(demos):
-            obs = rng.normal(size=(int(rng.integers(5, 26)), 39)).astype(np.float32)
-            actions = np.tanh(obs @ weights).astype(np.float32)
-            out[f"task{t}"].append(Demo(obs, actions, np.zeros(len(obs), np.float32), i, "x"))
-    return out
-
-
-def test_packed_sampler_gives_the_batches_of_python_collation():
-    tasks = toy_tasks()
+def test_packed_sampler_gives_the_batches_of_python_collation(toys):
+    tasks = toys.tasks()
     packed = PairSampler(tasks, np.random.default_rng(3))
     rng = np.random.default_rng(3)
     for task in ("task1", None):
@@ -52,8 +35,8 @@ def test_packed_sampler_gives_the_batches_of_python_collation():
             assert torch.equal(getattr(batch, field), value), field
 
 
-def test_packed_from_task_files_equals_packed_from_memory(tmp_path):
-    tasks = toy_tasks(seed=4)
+def test_packed_from_task_files_equals_packed_from_memory(tmp_path, toys):
+    tasks = toys.tasks(seed=4)
     for name, demos in tasks.items():
         write_task_file(tmp_path / f"{name}.hdf5", name, demos, {})
     files = {name: tmp_path / f"{name}.hdf5" for name in reversed(list(tasks))}
@@ -65,33 +48,33 @@ def test_packed_from_task_files_equals_packed_from_memory(tmp_path):
     assert all(torch.equal(a, b) for a, b in zip(read.gather(ids), memory.gather(ids), strict=True))
 
 
-def _train(loss_options: dict, steps: int = 10, seed: int = 0):
+def _train(toys, loss_options: dict, steps: int = 10, seed: int = 0):
     """A tiny multi-task run; returns its policy and losses."""
     torch.manual_seed(seed)
-    policy = build_policy(POLICY).train()
+    policy = build_policy(toys.POLICY).train()
     optimizer = make_adam(policy, 3e-3)
-    sampler = PairSampler(toy_tasks(), np.random.default_rng(seed))
+    sampler = PairSampler(toys.tasks(), np.random.default_rng(seed))
     loss = TrainingLoss(policy, **loss_options)
     losses = [optimizer_step(policy, optimizer, sampler.batch(8), 1.0, loss) for _ in range(steps)]
     return policy, losses
 
 
-def test_default_fp32_cpu_path_is_deterministic_and_is_batch_loss():
-    first, losses = _train({})
-    second, _ = _train({})
+def test_default_fp32_cpu_path_is_deterministic_and_is_batch_loss(toys):
+    first, losses = _train(toys, {})
+    second, _ = _train(toys, {})
     pairs = zip(first.state_dict().values(), second.state_dict().values(), strict=True)
     assert all(torch.equal(a, b) for a, b in pairs)
     torch.manual_seed(0)
-    policy = build_policy(POLICY).train()
+    policy = build_policy(toys.POLICY).train()
     optimizer = make_adam(policy, 3e-3)
-    sampler = PairSampler(toy_tasks(), np.random.default_rng(0))
+    sampler = PairSampler(toys.tasks(), np.random.default_rng(0))
     plain = [optimizer_step(policy, optimizer, sampler.batch(8), 1.0) for _ in range(10)]
     assert plain == losses
 
 
-def test_length_buckets_compute_the_same_loss():
-    policy = build_policy(POLICY)
-    batch = PairSampler(toy_tasks(), np.random.default_rng(1)).batch(8)
+def test_length_buckets_compute_the_same_loss(toys):
+    policy = build_policy(toys.POLICY)
+    batch = PairSampler(toys.tasks(), np.random.default_rng(1)).batch(8)
     assert len(set(batch.mask.sum(1).tolist())) > 2  # a padded batch
     with torch.no_grad():
         plain = float(batch_loss(policy, batch))
@@ -102,15 +85,15 @@ def test_length_buckets_compute_the_same_loss():
 
 
 @pytest.mark.parametrize("options", [{"length_buckets": 3}, {"precision": "bf16"}])
-def test_speed_options_train(options):
-    _, losses = _train(options, steps=30)
+def test_speed_options_train(options, toys):
+    _, losses = _train(toys, options, steps=30)
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
 
 
-def test_bf16_trained_policy_acts_like_its_fp32_copy():
-    fp32, _ = _train({}, steps=10)
-    bf16, _ = _train({"precision": "bf16"}, steps=10)
-    demo = toy_tasks(seed=9)["task0"][0]
+def test_bf16_trained_policy_acts_like_its_fp32_copy(toys):
+    fp32, _ = _train(toys, {}, steps=10)
+    bf16, _ = _train(toys, {"precision": "bf16"}, steps=10)
+    demo = toys.tasks(seed=9)["task0"][0]
     actions = []
     for policy in (fp32, bf16):
         policy.reset([demo], batch=1)
@@ -118,14 +101,14 @@ def test_bf16_trained_policy_acts_like_its_fp32_copy():
     assert np.abs(actions[0] - actions[1]).max() < 0.05
 
 
-def test_compile_failure_falls_back_to_eager(monkeypatch):
+def test_compile_failure_falls_back_to_eager(monkeypatch, toys):
     def broken(*args, **kwargs):
         raise RuntimeError("no compiler here")
 
-    policy = build_policy(POLICY)
+    policy = build_policy(toys.POLICY)
     loss = TrainingLoss(policy, compile=True)
     loss.compiled = dict.fromkeys(("forward", "encode", "decode"), broken)
-    batch = PairSampler(toy_tasks(), np.random.default_rng(1)).batch(4)
+    batch = PairSampler(toys.tasks(), np.random.default_rng(1)).batch(4)
     with pytest.warns(UserWarning, match="torch.compile failed"):
         value = loss(batch)
     assert loss.compiled is None
