@@ -10,12 +10,14 @@ with the same step cap:
 
 Prints progress, then one JSON line with ``ratio_vs_simulator`` (ours with 1 worker / simulator),
 ``speedup_2_workers`` (1 worker / 2 workers, medians over rounds that interleave the two arms; the
-evaluation worker pool starts once, in the first round, and serves the others), ``policy_share``
-(fraction of the per-step time spent in ``policy.act``) and the raw timings; CPU seconds too,
-since wall times on a machine shared with other work mostly measure the contention. Goals:
-ratio <= 1.25, speed-up >= 1.7.
+evaluation worker pool starts once, in the first round, and serves the others), its bound
+``speedup_2_workers_bound`` (batches are fixed by episode index, so 5 batches on 2 workers can
+be at most 5/3 faster: the default 120 episodes make 6 batches of 20, 3 a worker),
+``policy_share`` (fraction of the per-step time spent in ``policy.act``) and the raw timings;
+CPU seconds too, since wall times on a machine shared with other work mostly measure the
+contention. Goals: ratio <= 1.25, speed-up >= 1.7.
 
-    .venv/bin/python benchmarks/evaluate.py [--episodes 100] [--max-steps 150] [--task push-v3]
+    .venv/bin/python benchmarks/evaluate.py [--episodes 120] [--max-steps 150] [--task push-v3]
                                             [--batch-size N] [--repeats 3]
 """
 
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import resource
 import statistics
@@ -77,7 +80,7 @@ def main() -> None:
     """Run the three arms and print the JSON summary as the last line."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="push-v3")
-    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--episodes", type=int, default=120, help="6 batches of 20")
     parser.add_argument("--max-steps", type=int, default=150)
     parser.add_argument("--batch-size", type=int, default=None, help="default: evaluate's")
     parser.add_argument("--repeats", type=int, default=3, help="rounds of both arms (medians)")
@@ -104,6 +107,7 @@ def main() -> None:
                 print(f"ours, {workers} worker(s): {rounds[workers][-1]:.2f} s", flush=True)
         timings = {w: statistics.median(t) for w, t in rounds.items()}
     one = results[1]
+    batches = math.ceil(args.episodes / one["batch_size"])
     assert one["per_episode"] == results[2]["per_episode"], "workers changed the results"
     seeds = [r["seed"] for r in one["per_episode"]]
     lengths = [r["length"] for r in one["per_episode"]]
@@ -115,6 +119,7 @@ def main() -> None:
     summary = {
         "ratio_vs_simulator": timings[1] / simulator,
         "speedup_2_workers": timings[1] / timings[2],
+        "speedup_2_workers_bound": batches / math.ceil(batches / 2),
         "policy_share": timing["policy_s"] / (timing["policy_s"] + timing["env_s"]),
         "cpu_ratio_vs_simulator": cpu[1] / simulator_cpu,
         "simulator_s": simulator,
