@@ -1,9 +1,12 @@
-"""``demoformer report OUT --merge A B``: reproductions run one setting a folder become one
-report, with episodes still paired and learning curves kept; mismatched runs are refused."""
+"""Runs combined: ``demoformer report OUT --merge A B`` makes reproductions run one setting a
+folder into one report, with episodes still paired and learning curves kept (mismatched runs
+are refused); ``examples/compare_runs.py A B`` pairs two reproductions' episodes arm by arm."""
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -17,12 +20,14 @@ CONFIG = {"grid": {"settings": "", "data": ""}, "pretrain": {"steps": 2000},
           "parallel": {"workers": 2}}  # fmt: skip
 
 
-def _run(folder: Path, setting: str, minutes: float, **changes) -> Path:
+def _run(folder: Path, setting: str, minutes: float, won: dict | None = None, **changes) -> Path:
     """A finished reproduction of one setting: two arms' cells (K = 5, seed 0, one task, 20
-    episodes, successes as in ARMS), each with its eval.json, one pre-training's validation
-    log, and its reproduce.json (with ``changes`` applied to the configuration's pretrain)."""
+    episodes, the first ones won as in ARMS, or as ``won`` says per init), each with its
+    eval.json, one pre-training's validation log, and its reproduce.json (with ``changes``
+    applied to the configuration's pretrain)."""
     rows = []
     for init, arch, wins in ARMS:
+        wins = (won or {}).get(init, wins)
         cell = cell_dir(folder, setting, init, arch, 5, 0, "pick-place-v3")
         cell.mkdir(parents=True)
         episodes = [{"episode": i, "success": i < wins, "phase": "success" if i < wins else
@@ -91,3 +96,21 @@ def test_merge_refuses_runs_that_cannot_be_one_report(tmp_path, capsys) -> None:
     assert "is one of the folders to merge" in capsys.readouterr().err
     assert main(["report", str(same), "--merge", str(a), str(other)]) == 2
     assert "holds a reproduction, not a merge" in capsys.readouterr().err
+
+
+def test_compare_runs_pairs_each_arm_over_the_episodes_both_ran(tmp_path) -> None:
+    a = _run(tmp_path / "a", "push-to-pick-place", 2, won={"reptile": 10})
+    b = _run(tmp_path / "b", "push-to-pick-place", 2, won={"reptile": 20}, steps=8000)
+    script = Path(__file__).parents[2] / "examples" / "compare_runs.py"
+    argv = [sys.executable, str(script), str(a), str(b), "--json", str(tmp_path / "c.json")]
+    done = subprocess.run(argv, capture_output=True, text=True, check=True)
+    line = "| push-to-pick-place | Reptile Transformer | 5 | 50.0 ± 0.0 | 100.0 ± 0.0 | +50.0 ["
+    assert line in done.stdout
+    rows = {r["init"]: r for r in json.loads((tmp_path / "c.json").read_text())["rows"]}
+    untouched = rows["multitask"]  # the same episodes won in both: exactly +0.0
+    assert [untouched[k] for k in ("mean", "low", "high", "n")] == [0.0, 0.0, 0.0, 20]
+    assert rows["reptile"]["n"] == 20 and rows["reptile"]["low"] > 0
+    assert json.loads(done.stdout.splitlines()[-1]) == {"cells": 2, "ahead": 1, "behind": 0}
+    bad = subprocess.run([sys.executable, str(script), str(a), str(tmp_path / "none")],
+                         capture_output=True, text=True)  # fmt: skip
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "results.csv" in bad.stderr
