@@ -87,12 +87,11 @@ def merge_runs(out: Path | str, sources: list[Path | str]) -> Path:
     for folder in folders:
         own = load_results(folder)
         for row in own:
-            key = tuple(row[c] for c in COLUMNS[:6])
-            if key in owner:
-                raise UserError(f"{owner[key]} and {folder} both hold the cell {key}")
-            owner[key] = folder
+            cell = tuple(row[c] for c in COLUMNS[:6])  # setting, init, arch, k, seed, task
+            if cell in owner:
+                raise UserError(f"{owner[cell]} and {folder} both hold the cell {cell}")
+            owner[cell] = folder
             rows.append(row)
-            cell = (row["setting"], row["init"], row["arch"], row["k"], row["seed"], row["task"])
             source = cell_dir(folder, *cell) / "eval.json"
             if source.exists():
                 _copy(source, cell_dir(out, *cell) / "eval.json")
