@@ -27,8 +27,8 @@ def compare(a: Path, b: Path) -> list[dict]:
     success over seeds and the paired difference B - A."""
     rows_a, rows_b = load_results(a), load_results(b)
     episodes_a, episodes_b = load_episodes(a, rows_a), load_episodes(b, rows_b)
-    means_a = {tuple(c[k] for k in CELL): c for c in aggregate(rows_a)}
-    means_b = {tuple(c[k] for k in CELL): c for c in aggregate(rows_b)}
+    means_a, means_b = ({tuple(c[k] for k in CELL): c for c in aggregate(rows)}
+                        for rows in (rows_a, rows_b))  # fmt: skip
     out = []
     for key in sorted(episodes_a.keys() & episodes_b.keys()):
         shared = sorted(episodes_a[key].keys() & episodes_b[key].keys())

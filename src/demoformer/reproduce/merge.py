@@ -16,9 +16,9 @@ from demoformer.errors import UserError
 from demoformer.io.atomic import read_json, write_bytes_atomic, write_json
 from demoformer.reproduce.report import write_report
 from demoformer.reproduce.results import (
-    COLUMNS,
     META_FILE,
     RESULTS_FILE,
+    ROW_KEY,
     cell_dir,
     load_results,
     write_results,
@@ -87,7 +87,7 @@ def merge_runs(out: Path | str, sources: list[Path | str]) -> Path:
     for folder in folders:
         own = load_results(folder)
         for row in own:
-            cell = tuple(row[c] for c in COLUMNS[:6])  # setting, init, arch, k, seed, task
+            cell = tuple(row[c] for c in ROW_KEY)
             if cell in owner:
                 raise UserError(f"{owner[cell]} and {folder} both hold the cell {cell}")
             owner[cell] = folder

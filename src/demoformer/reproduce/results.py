@@ -22,6 +22,8 @@ RESULTS_FILE = "results.csv"
 META_FILE = "reproduce.json"
 FLOATS = ("success_rate", "ci_low", "ci_high", "mean_return")
 COLUMNS = ("setting", "init", "arch", "k", "seed", "task", *FLOATS, "episodes")
+ROW_KEY = COLUMNS[:6]
+"""The columns that name a row's cell: setting, init, arch, k, seed, task."""
 CONVERTERS = {"k": int, "seed": int, "episodes": int} | dict.fromkeys(FLOATS, float)
 SETTING_TITLES = {
     "within-push": "Transfer within Push",
@@ -58,7 +60,7 @@ def write_results(path: Path, rows: list[dict]) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=COLUMNS, lineterminator="\n")
     writer.writeheader()
-    for row in sorted(rows, key=lambda r: tuple(str(r[c]) for c in COLUMNS[:6])):
+    for row in sorted(rows, key=lambda r: tuple(str(r[c]) for c in ROW_KEY)):
         writer.writerow({c: row[c] for c in COLUMNS})
     write_bytes_atomic(path, buffer.getvalue().encode())
 
