@@ -35,7 +35,7 @@ def test_profiles_resolve_to_the_sizes_they_document():
     assert smoke.pretrain.reptile.inner_batch_size == smoke.adapt.batch_size == 4
     assert paper.policy == dataclasses.replace(preset("gpu"))
     assert paper.runtime.device == "auto"
-    assert paper.pretrain.validation.lr == paper.adapt.lr == 3e-4
+    assert paper.adapt.lr == paper.pretrain.lr == 3e-4
 
 
 def test_overrides_are_type_checked():

@@ -46,3 +46,28 @@ def test_older_trees_migrate_moved_fields_and_comma_lists():
     new = Config().override({"runtime.device": "auto", "grid.ks": "1,2", "grid.seeds": "0",
                              "grid.arms": "reptile:lstm", "grid.settings": "ml10"})  # fmt: skip
     assert normalize(old, Config) == normalize(as_dict(new), Config)
+
+
+def test_version_3_validation_options_move_to_the_test_time_specs():
+    validation = {"lr": 5e-4, "max_steps": 40, "criterion": "success"}
+    run = {"schema_version": 3, "kind": "pretrain", "adapt": {"method": "adam"},
+           "pretrain": {"batch_size": 4, "grad_clip": 0.5, "validation": validation}}  # fmt: skip
+    tree = migrate(run)
+    assert tree["adapt"] == dict(method="adam", lr=5e-4, batch_size=4, grad_clip=0.5)
+    assert tree["eval"] == dict(demo_select="seed", max_steps=40, full_return=False, seed=0)
+    assert tree["pretrain"]["validation"] == {"criterion": "success"}
+    whole = as_dict(Config().override({"adapt.lr": 3e-4}))  # a reproduction's tree
+    whole["schema_version"] = 3
+    whole["pretrain"]["validation"] |= {"lr": 5e-4, "max_steps": 40}
+    assert load(whole, Config) == Config().override({"adapt.lr": 3e-4})
+
+
+def test_validation_fine_tunes_by_the_adapt_spec_for_its_own_steps():
+    from demoformer.training.pretrain import validation_spec
+
+    config = Config().override({"adapt.lr": 3e-4, "adapt.batch_size": 8, "adapt.steps": 500,
+                                "adapt.obs_noise": 0.1,
+                                "pretrain.validation.steps": 7})  # fmt: skip
+    spec = validation_spec(config)
+    assert (spec.lr, spec.batch_size, spec.steps, spec.obs_noise) == (3e-4, 8, 7, 0.0)
+    assert spec.method == config.adapt.method and spec.grad_clip == config.adapt.grad_clip

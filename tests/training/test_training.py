@@ -201,7 +201,7 @@ def test_train_early_stops_on_simulated_validation_success(small_data, tmp_path,
     argv = ["train", "--method", "multitask", "--setting", "reach-to-pick-place", "--tasks",
             "reach-v3,button-press-v3", "--data", str(small_data), "--out", str(out),
             "--val-demos", "2", "--val-heldout", "2", "--val-steps", "2", "--batch-size", "8",
-            "--val-criterion", "success", "--val-episodes", "2", "--val-max-steps", "15",
+            "--val-criterion", "success", "--val-episodes", "2", "--set", "eval.max_steps=15",
             *[a for k, v in sets.items() for a in ("--set", f"{k}={v}")]]  # fmt: skip
     assert main(argv) == 0
     records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
@@ -215,8 +215,11 @@ def test_train_early_stops_on_simulated_validation_success(small_data, tmp_path,
     best = max(vals, key=lambda r: (r["val_success"], -r["val_loss"]))
     assert records[-1]["best_step"] == best["step"]
     assert records[-1]["best_val_success"] == best["val_success"]
-    saved = json.loads((out / "config.json").read_text())["pretrain"]["validation"]
-    assert (saved["criterion"], saved["episodes"], saved["max_steps"]) == ("success", 2, 15)
+    saved = json.loads((out / "config.json").read_text())
+    validation = saved["pretrain"]["validation"]
+    assert (validation["criterion"], validation["episodes"]) == ("success", 2)
+    assert saved["eval"] == dict(demo_select="seed", max_steps=15, full_return=False, seed=0)
+    assert saved["adapt"] == dict(method="adam", lr=1e-3, batch_size=16, grad_clip=1.0)
 
 
 @pytest.mark.sim
@@ -224,7 +227,7 @@ def test_success_validator_is_deterministic_and_leaves_torch_random_state(small_
     from demoformer.evaluation.validation import success_validator
 
     config = Config().override({"pretrain.validation.episodes": 3,
-                                "pretrain.validation.max_steps": 10, **tiny_sizes})  # fmt: skip
+                                "eval.max_steps": 10, **tiny_sizes})  # fmt: skip
     demos = DemoDataset(small_data).demos("door-unlock-v3", 2)
     torch.manual_seed(0)
     policy = build_policy(dataclasses.replace(config.policy, dropout=0.5))

@@ -114,7 +114,7 @@ def test_success_criterion_without_a_validator_is_a_one_line_error(toys, toy_dat
         train(success_config(toys, toy_data, tmp_path / "run"), progress_bar=False)
     assert "\n" not in str(error.value) and not (tmp_path / "run").exists()
     old = as_dict(Config())
-    for name in ("criterion", "episodes", "max_steps"):  # saved before the options existed
+    for name in ("criterion", "episodes"):  # saved before the options existed
         del old["pretrain"]["validation"][name]
     assert run_module._what(old) == run_module._what(as_dict(Config()))
     by_success = Config().override({"pretrain.validation.criterion": "success"})

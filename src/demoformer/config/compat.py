@@ -12,10 +12,12 @@ from typing import Any
 
 from demoformer.config.args import as_dict, field_kind, from_dict
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """The tree's layout version. 1: devices in ``pretrain``, ``adapt`` and ``eval``; the grid's
 lists as comma-separated strings. 2: one ``runtime`` section; the grid's lists as lists.
-3: ``policy.inputs`` (a feature map by name) replaces ``policy.relative_features``."""
+3: ``policy.inputs`` (a feature map by name) replaces ``policy.relative_features``.
+4: validation fine-tunes by the ``adapt`` spec and rolls out by ``eval``'s rollout fields, so
+``pretrain.validation.lr`` and ``pretrain.validation.max_steps`` are gone."""
 
 MOVED = {"pretrain.device": "runtime.device", "adapt.device": "runtime.device",
          "eval.device": "runtime.device"}  # fmt: skip
@@ -50,6 +52,28 @@ def relative_features_to_inputs(policy: dict[str, Any]) -> None:
         policy.setdefault("inputs", "absolute+relative" if flag else "absolute")
 
 
+def validation_to_test_time(tree: dict[str, Any]) -> None:
+    """In place, version 3 to 4: drop the validation's own learning rate and step limit; a
+    pre-training run's ``config.json`` (kind pretrain) records them where version 4 reads
+    them (``adapt.lr``, with pre-training's batch size and clipping, which version 3's
+    validation used; ``eval.max_steps`` when it validated by success)."""
+    pretrain = tree.get("pretrain")
+    val = pretrain.get("validation") if isinstance(pretrain, dict) else None
+    if not isinstance(val, dict):
+        return
+    lr, max_steps = val.pop("lr", None), val.pop("max_steps", None)
+    if tree.get("kind") != "pretrain":
+        return
+    used = dict(lr=lr, batch_size=pretrain.get("batch_size"), grad_clip=pretrain.get("grad_clip"))
+    adapt = tree.setdefault("adapt", {})
+    for key, value in used.items():
+        if value is not None:
+            adapt.setdefault(key, value)
+    if val.get("criterion") == "success" and max_steps is not None:
+        tree.setdefault("eval", dict(demo_select="seed", max_steps=max_steps,
+                                     full_return=False, seed=0))  # fmt: skip
+
+
 def migrate(document: dict[str, Any]) -> dict[str, Any]:
     """A saved tree (or part of one) at the current layout; fields it lacks stay absent."""
     tree = {k: _copy(v) for k, v in document.items()}
@@ -65,6 +89,8 @@ def migrate(document: dict[str, Any]) -> dict[str, Any]:
                 tree[section][name] = [kind(v.strip()) for v in value.split(",") if v.strip()]
     if isinstance(tree.get("policy"), dict):
         relative_features_to_inputs(tree["policy"])
+    if int(tree.get("schema_version", 1)) < 4:
+        validation_to_test_time(tree)
     tree.pop("schema_version", None)
     return tree
 

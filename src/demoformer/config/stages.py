@@ -4,7 +4,7 @@ validation parts), fine-tuning (adaptation) and evaluation."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 from demoformer.config.base import (
     DemoSelect,
@@ -98,24 +98,24 @@ class ReptileConfig(Section):
 
 @dataclass
 class ValidationConfig(Section):
-    """Early stopping: each validation task is fine-tuned as at test time, then measured."""
+    """Early stopping: each validation task is fine-tuned as at test time (the ``adapt`` spec:
+    method, learning rate, batch size, clipping; no observation noise) for ``steps`` steps, then
+    measured; its episodes run as evaluation's do (the ``eval`` section's step limit and choice
+    of conditioning demonstration)."""
 
     demos: int = ranged(5, 1)
     """Demonstrations each validation task is fine-tuned on."""
     heldout: int = ranged(5, 1)
     """Held-out demonstrations each validation task is measured on (L_bc)."""
     steps: int = ranged(30, 0)
-    """Fine-tuning steps per validation task (the method is ``adapt.method``)."""
-    lr: float = ranged(1e-3, 0, None, "open")
-    """Fine-tuning learning rate of the validation tasks (greater than 0)."""
+    """Fine-tuning steps per validation task: the one way validation's fine-tuning differs from
+    test time's (``adapt.steps``), so that validating stays a small share of pre-training."""
     criterion: ValidationCriterion = "loss"
     """loss: the summed held-out L_bc selects; success: the mean closed-loop success of the
     fine-tuned copies in simulation (ties broken by the L_bc), conditioned on their --val-demos
     as evaluation does."""
     episodes: int = ranged(20, 1)
     """Simulated episodes per validation task when criterion is success."""
-    max_steps: int = ranged(250, 1, 500)
-    """Step limit per validation episode when criterion is success (as eval's max_steps)."""
     split: Literal["first", "lowest"] = "first"
     """first: fine-tune on the first --val-demos demonstrations, hold out the next --val-heldout;
     lowest: fine-tune on the --val-demos lowest along the task's most varying goal coordinate
@@ -238,3 +238,9 @@ class EvalConfig(Section):
     """Run episodes to the step limit, not to their first success."""
     allow_task_mismatch: bool = False
     """Evaluate on another task than the run's (transfer studies)."""
+
+    def rollout_options(self) -> dict[str, Any]:
+        """The fields that say how an episode runs (``evaluation.rollout.rollout_spec``):
+        pre-training's validation rolls out by them too, and its run records them."""
+        names = ("demo_select", "max_steps", "full_return", "seed")
+        return {name: getattr(self, name) for name in names}

@@ -7,8 +7,9 @@ Each fine-tuned copy runs ``validation.episodes`` episodes of the goal-observabl
 of its task, as one batch of the evaluation's rollout (``run_batches``, one process), on the
 fixed variations ``envs.seeds.validation_seeds`` (the same at every validation; disjoint from
 the demonstrations', the evaluations' and the experts'), each conditioned on one of the task's
-validation demonstrations chosen as ``evaluate --demo-select seed`` chooses, until its first
-success or ``validation.max_steps`` steps.
+validation demonstrations, rolled out as evaluation rolls out (``rollout_spec`` of the ``eval``
+section: its step limit, its choice of conditioning demonstration, to the first success unless
+``eval.full_return``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from demoformer.data.store import Demo
 from demoformer.envs.factory import make_env, reset_to_seed
 from demoformer.envs.seeds import validation_seeds
 from demoformer.errors import UserError
-from demoformer.evaluation.rollout import RolloutSpec
+from demoformer.evaluation.rollout import RolloutSpec, rollout_spec
 from demoformer.evaluation.workers import run_batches
 from demoformer.training.early_stopping import SuccessFn
 
@@ -63,10 +64,9 @@ def validation_success(
 
 
 def success_validator(config: Config) -> SuccessFn:
-    """The ``SuccessFn`` of ``config.pretrain.validation`` (its episodes and step limit), to
-    pass to ``train`` as ``validation_success``."""
-    val = config.pretrain.validation
-    spec = RolloutSpec(demo_select="seed", max_steps=val.max_steps, stop_at_success=True)
+    """The ``SuccessFn`` of ``config.pretrain.validation`` (its episodes, rolled out as the
+    ``eval`` section says), to pass to ``train`` as ``validation_success``."""
+    val, spec = config.pretrain.validation, rollout_spec(config.eval)
 
     def success(policy: torch.nn.Module, task: str, demos: list[Demo], above=None) -> float:
         return validation_success(policy, task, demos, val.episodes, spec, above)

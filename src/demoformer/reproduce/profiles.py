@@ -39,7 +39,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "collect.num_demos": 5000, "eval.episodes": 100, "eval.max_steps": 500,
         **preset_overrides("gpu"), "pretrain.steps": 200_000, **_every_batch(64),
         "pretrain.eval_every": 5000, "pretrain.patience": 5, "pretrain.validation.steps": 200,
-        "pretrain.validation.heldout": 20, "pretrain.validation.lr": 3e-4, "adapt.steps": 500,
+        "pretrain.validation.heldout": 20, "adapt.steps": 500,
         "adapt.lr": 3e-4, "pretrain.lr": 3e-4, "pretrain.reptile.inner_lr": 3e-4,
         "pretrain.reptile.inner_steps": 10, "runtime.device": "auto",
     },

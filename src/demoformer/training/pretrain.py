@@ -2,17 +2,20 @@
 tasks mixed in each batch), Reptile, or plain training on given tasks; early stopping on the
 validation tasks; resumable from the last checkpoint with the same result.
 
-``train`` reads the ``pretrain`` section (with its ``reptile`` and ``validation`` parts) and the
-``policy`` section of the configuration tree, and runs the steps of ``Pretraining`` in order:
-load the tasks' demonstrations, build the policy and its optimiser, restore a saved state, then
-alternate training steps with validation and checkpoints, and save the best weights. Early
-stopping on closed-loop success (``validation.criterion`` success) needs a ``SuccessFn`` from the
-caller (``demoformer.evaluation.validation.success_validator``).
+``train`` reads the ``pretrain`` section (with its ``reptile`` and ``validation`` parts), the
+``policy`` section, and the test-time specs validation shares (``adapt``; ``eval``'s rollout
+fields when validating by success) of the configuration tree, and runs the steps of
+``Pretraining`` in order: load the tasks' demonstrations, build the policy and its optimiser,
+restore a saved state, then alternate training steps with validation and checkpoints, and save
+the best weights. Early stopping on closed-loop success (``validation.criterion`` success) needs
+a ``SuccessFn`` from the caller (``demoformer.evaluation.validation.success_validator``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -43,12 +46,24 @@ from demoformer.training.tasks import Tasks, load_tasks
 
 
 def validation_spec(config: Config) -> FinetuneSpec:
-    """How pre-training's validation fine-tunes each validation task: with test time's method
-    (``adapt.method``), the validation's own steps and learning rate, pre-training's batch size
-    and clipping, and no observation noise (a fixed yardstick that measures the weights alone)."""
-    val, pretrain = config.pretrain.validation, config.pretrain
-    return FinetuneSpec(method=config.adapt.method, steps=val.steps, lr=val.lr,
-                        batch_size=pretrain.batch_size, grad_clip=pretrain.grad_clip)  # fmt: skip
+    """How pre-training's validation fine-tunes each validation task: test time's spec (the
+    ``adapt`` section) for the validation's own number of steps, without observation noise (a
+    fixed yardstick that measures the weights alone)."""
+    adapt = {f.name: getattr(config.adapt, f.name) for f in dataclasses.fields(FinetuneSpec)}
+    return FinetuneSpec(**adapt | dict(steps=config.pretrain.validation.steps, obs_noise=0.0))
+
+
+def validation_adapt(spec: FinetuneSpec) -> dict[str, Any]:
+    """The ``adapt`` fields a pre-training's validation fine-tunes by, as its run records them
+    (its steps are the validation's own; observation noise is off)."""
+    return {k: v for k, v in as_dict(spec).items() if k not in ("steps", "obs_noise")}
+
+
+def validation_rollout(config: Config) -> dict[str, Any] | None:
+    """The ``eval`` fields a pre-training's validation rolls out by (criterion success), as its
+    run records them; None when validation runs no episodes."""
+    by_success = config.pretrain.validation.criterion == "success"
+    return config.eval.rollout_options() if by_success else None
 
 
 def meta_lr(config: PretrainConfig, step: int) -> float:
@@ -66,17 +81,13 @@ class Pretraining:
         config: PretrainConfig,
         policy_config: PolicyConfig,
         tasks: Tasks,
+        spec: FinetuneSpec,
         validation_success: SuccessFn | None = None,
         device: str = "cpu",
-        spec: FinetuneSpec | None = None,
+        rollout: dict[str, Any] | None = None,
     ):
         self.config, self.policy_config, self.tasks = config, policy_config, tasks
-        self.spec = spec or FinetuneSpec(
-            steps=config.validation.steps,
-            lr=config.validation.lr,
-            batch_size=config.batch_size,
-            grad_clip=config.grad_clip,
-        )
+        self.spec, self.rollout = spec, rollout
         self.device_name = device
         by_success = config.validation.criterion == "success"
         self.validation_success = validation_success if by_success else None
@@ -128,8 +139,10 @@ class Pretraining:
         del pretrain["resume"]
         tasks = dict(train_tasks=self.tasks.train, validation_tasks=self.tasks.validation)
         sections = dict(pretrain=pretrain, policy=self.policy_config.to_dict(),
-                        adapt={"method": self.spec.method},
+                        adapt=validation_adapt(self.spec),
                         runtime={"device": self.device_name})  # fmt: skip
+        if self.rollout is not None:
+            sections["eval"] = self.rollout
         return sections | dict(kind="pretrain") | tasks
 
     def open_run(self) -> None:
@@ -261,8 +274,9 @@ def train(
         if saved and saved.info.get("finished"):
             return Path(config.pretrain.out)
         tasks = load_tasks(config.pretrain)
-        run = Pretraining(config.pretrain, config.policy, tasks, validation_success,
-                          config.runtime.device, validation_spec(config))  # fmt: skip
+        run = Pretraining(config.pretrain, config.policy, tasks, validation_spec(config),
+                          validation_success, config.runtime.device,
+                          validation_rollout(config))  # fmt: skip
         if saved:
             run.restore(saved)
         run.open_run()
