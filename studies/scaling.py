@@ -9,7 +9,8 @@ the table of docs/studies.md.
 
 Usage:
     python studies/scaling.py OUT [--axes demos,steps,width] [--seeds 0] [--episodes 40] \
-        [--settings within-push,push-to-pick-place] [--methods multitask,reptile] \
+        [--settings within-push,push-to-pick-place] \
+        [--arms multitask:transformer,reptile:transformer,reptile:lstm] \
         [--figure docs/scaling.png] [--keep docs/scaling.json] [--set SECTION.FIELD=VALUE ...]
 
 ``--keep FILE`` carries over the rows of an earlier ``scaling.json`` (another machine's, say)
@@ -72,10 +73,10 @@ BASE = {"pretrain.demos_per_task": 30}
 UNIT = {"demos": 30, "steps": 2000, "width": 64}
 
 
-def compute(config) -> float:
+def compute(config, arch: str = "transformer") -> float:
     """Pre-training compute of a configuration, up to a constant: optimizer steps x pairs per
-    step x transformer parameters (the training FLOPs of a step grow with the parameters)."""
-    policy = build_policy(dataclasses.replace(config.policy, arch="transformer"))
+    step x the ``arch`` policy's parameters (the training FLOPs of a step grow with them)."""
+    policy = build_policy(dataclasses.replace(config.policy, arch=arch))
     params = sum(p.numel() for p in policy.parameters())
     return config.pretrain.steps * config.pretrain.batch_size * params
 
@@ -90,7 +91,8 @@ def main() -> None:
     parser.add_argument("out", type=Path)
     parser.add_argument("--axes", default="demos,steps,width", help="e.g. demos,width:64/128")
     parser.add_argument("--settings", default="within-push,push-to-pick-place")
-    parser.add_argument("--methods", default="multitask,reptile")
+    parser.add_argument("--arms", default="multitask:transformer,reptile:transformer",
+                        help="pre-training arms, method:arch")  # fmt: skip
     parser.add_argument("--seeds", default="0")
     parser.add_argument("--k", type=int, default=5)
     parser.add_argument("--episodes", type=int, default=40)
@@ -119,21 +121,20 @@ def main() -> None:
         variant = build_config("quick", sizes, BASE, AXES[axis][0](value), sets, shared)
         out = str(args.out / name)
         for setting in plan(variant):
-            for method in args.methods.split(","):
-                tag = f"{name}/{setting.name}/{method}/"
-                arm = (method, "transformer")
-                cells = study_cells(setting, arm, seeds, [args.k], setting.validation)
+            for method, arch in (a.split(":") for a in args.arms.split(",")):
+                tag = f"{name}/{setting.name}/{method}-{arch}/"
+                cells = study_cells(setting, (method, arch), seeds, [args.k], setting.validation)
                 for unit in study_units(variant, data, out, setting, cells, tag=tag):
                     units.setdefault(unit.key, unit)
-                where[axis, value, setting.name, method] = (out, tag, compute(variant))
+                where[axis, value, setting.name, method, arch] = (out, tag, compute(variant, arch))
     rows = run_study(list(units.values()), args.workers, desc="scaling")
 
     table, unit_compute = [], compute(config)
-    for (axis, value, setting, method), (out, tag, flops) in where.items():
+    for (axis, value, setting, method, arch), (out, tag, flops) in where.items():
         cells = [r for r in rows if r["key"].startswith(tag)]
-        runs = [pretrain_dir(Path(out), setting, method, "transformer", s) for s in seeds]
+        runs = [pretrain_dir(Path(out), setting, method, arch, s) for s in seeds]
         val_loss = [pretrain_summary(r)["best_val_loss"] for r in runs]
-        table.append(dict(axis=axis, value=value, setting=setting, method=method,
+        table.append(dict(axis=axis, value=value, setting=setting, method=method, arch=arch,
                           **pooled_success(cells), val_loss=sum(val_loss) / len(val_loss),
                           compute=flops / unit_compute, seeds=len(seeds), k=args.k))  # fmt: skip
     command = vars(args) | {"out": str(args.out), "figure": str(args.figure), "keep": None}
@@ -148,11 +149,28 @@ def main() -> None:
 
 def kept_rows(path: Path, table: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """The rows of the earlier study at ``path`` that ``table`` does not measure again (same
-    axis, value, setting and method), in their order."""
-    point = ("axis", "value", "setting", "method")
-    measured = {tuple(r[k] for k in point) for r in table}
+    axis, value, setting, method and architecture), in their order."""
+    measured = {point(r) for r in table}
     rows = json.loads(path.read_text())["rows"]
-    return [r for r in rows if tuple(r[k] for k in point) not in measured]
+    return [r for r in rows if point(r) not in measured]
+
+
+def point(row: dict[str, Any]) -> tuple:
+    """What a row measures: axis, value, setting, method, architecture (rows written before
+    the architecture was recorded are the transformer's)."""
+    return (row["axis"], row["value"], row["setting"], row["method"], arm_arch(row))
+
+
+def arm_arch(row: dict[str, Any]) -> str:
+    """The row's architecture (transformer for rows that predate the field)."""
+    return row.get("arch", "transformer")
+
+
+def arm_label(row: dict[str, Any]) -> str:
+    """The row's arm as the table and figure name it: the method, and a non-transformer
+    architecture beside it."""
+    arch = arm_arch(row)
+    return row["method"] if arch == "transformer" else f"{row['method']} {arch}"
 
 
 def plot(table: list[dict[str, Any]], path: Path) -> None:
@@ -168,10 +186,10 @@ def plot(table: list[dict[str, Any]], path: Path) -> None:
     labels = {"demos": "demonstrations per training task", "steps": "optimizer steps",
               "width": "d_model"}  # fmt: skip
     for panel, axis in zip(panels[0], axes):
-        lines = dict.fromkeys((r["setting"], r["method"]) for r in table if r["axis"] == axis)
+        lines = dict.fromkeys((r["setting"], arm_label(r)) for r in table if r["axis"] == axis)
         for setting, method in lines:
             rs = sorted((r for r in table if r["axis"] == axis and r["setting"] == setting
-                         and r["method"] == method), key=lambda r: r["value"])  # fmt: skip
+                         and arm_label(r) == method), key=lambda r: r["value"])  # fmt: skip
             x = [r["value"] for r in rs]
             y = [100 * r["success"] for r in rs]
             err = [[100 * (r["success"] - r["ci_low"]) for r in rs],
@@ -198,7 +216,7 @@ def print_table(table: list[dict[str, Any]]) -> None:
     for r in table:
         ci = f"{100 * r['success']:.1f}% ({100 * r['ci_low']:.0f}-{100 * r['ci_high']:.0f})"
         where = f"| {r['axis']} | {r['value']} | {r['compute']:.1f}x | {r['setting']} |"
-        print(f"{where} {r['method']} | {ci} | {r['val_loss']:.3f} |")
+        print(f"{where} {arm_label(r)} | {ci} | {r['val_loss']:.3f} |")
     print(json.dumps(table))
 
 
