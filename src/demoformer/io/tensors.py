@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import safetensors
@@ -15,9 +16,25 @@ from demoformer.io.atomic import write_bytes_atomic
 def save_tensors_atomic(
     path: Path, tensors: dict[str, torch.Tensor], metadata: dict[str, str] | None = None
 ) -> None:
-    """Atomically save named tensors (copied to contiguous CPU tensors) as a safetensors file."""
+    """Atomically save named tensors (copied to contiguous CPU tensors) as a safetensors file,
+    the same bytes for the same tensors and metadata in every process."""
     cpu = {name: t.detach().to("cpu").contiguous() for name, t in tensors.items()}
-    write_bytes_atomic(Path(path), safetensors.torch.save(cpu, metadata=metadata))
+    write_bytes_atomic(Path(path), sorted_metadata(safetensors.torch.save(cpu, metadata=metadata)))
+
+
+def sorted_metadata(blob: bytes) -> bytes:
+    """The safetensors file ``blob`` with its metadata keys in sorted order. safetensors writes
+    them in hash order, which changes from process to process, so equal weights would give
+    unequal files; the header keeps its length (same keys and values, compact JSON)."""
+    size = int.from_bytes(blob[:8], "little")
+    header = json.loads(blob[8 : 8 + size])
+    if not header.get("__metadata__"):
+        return blob
+    header["__metadata__"] = dict(sorted(header["__metadata__"].items()))
+    text = json.dumps(header, separators=(",", ":"), ensure_ascii=False).encode()
+    if len(text) > size:  # not the compact JSON safetensors writes: leave it as it is
+        return blob
+    return blob[:8] + text.ljust(size) + blob[8 + size :]
 
 
 def _open_error(path: Path, exc: Exception) -> UserError:
