@@ -17,11 +17,15 @@ export PYOPENGL_PLATFORM ?= osmesa
 run: $(STAMP)
 	$(BIN)/demoformer reproduce --profile $(PROFILE) --out $(OUT)
 
+# pytest-xdist: one test process a core; each test file stays in one process (its module
+# fixtures are built once), and the session's small dataset is collected once for all of them.
+XDIST := -n auto --dist loadfile
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q $(XDIST) tests
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not sim" tests
+	$(BIN)/python -m pytest -q $(XDIST) -m "not sim" tests
 
 install: $(STAMP)
 

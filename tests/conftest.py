@@ -6,6 +6,7 @@ MuJoCo (or uses a simulated dataset) must carry ``@pytest.mark.sim``, so that
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import mujoco
 import pytest
@@ -55,12 +56,27 @@ def _no_simulation_unless_marked(request, monkeypatch):
         monkeypatch.setattr(mujoco, "mj_step", refuse)
 
 
+def session_folder(tmp_path_factory, name: str) -> Path:
+    """A folder for this test session: under pytest-xdist, one folder that all its workers share
+    (their base temporary folders' parent), so that what one worker built the others reuse."""
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:
+        return tmp_path_factory.mktemp(name)
+    return tmp_path_factory.getbasetemp().parent / name
+
+
 @pytest.fixture(scope="session")
 def small_data(tmp_path_factory):
     """Six scripted demonstrations each of a few quick tasks (real Meta-World episodes): three
-    reach-to-pick-place train tasks, its three validation tasks, one of its test tasks, and push."""
+    reach-to-pick-place train tasks, its three validation tasks, one of its test tasks, and push.
+    Collected once a session: a second pytest-xdist worker waits on the folder's lock, then
+    finds it complete."""
     from demoformer.data.collect import collect
+    from demoformer.io.lock import folder_lock
 
-    out = tmp_path_factory.mktemp("data")
-    collect(SMALL_TASKS, out, num_demos=6, workers=2, progress_bar=False)
+    out = session_folder(tmp_path_factory, "data")
+    done = out.parent / f"{out.name}.complete"
+    with folder_lock(out, "tests"):
+        if not done.exists():
+            collect(SMALL_TASKS, out, num_demos=6, workers=2, progress_bar=False)
+            done.touch()
     return out
