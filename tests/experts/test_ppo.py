@@ -41,6 +41,11 @@ TINY = PPOConfig(
     eval_episodes=4,
     report_episodes=10,
 )
+SHORT = replace(TINY, timesteps=1200, eval_every=400, eval_episodes=2, report_episodes=3)
+"""Three evaluations' worth of training: for the mechanics of resuming and extending a run."""
+HOPELESS = replace(SHORT, timesteps=100, eval_every=100, n_envs=2, n_steps=50, batch_size=50,
+                   max_episode_steps=50)  # fmt: skip
+"""A hundred steps: an expert of a hard task that never succeeds."""
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +54,23 @@ def reach_experts(tmp_path_factory):
     out = tmp_path_factory.mktemp("experts")
     train_experts(["reach-v3"], out, TINY)
     return out
+
+
+@pytest.fixture(scope="module")
+def short_experts(tmp_path_factory):
+    """A reach expert trained for ``SHORT``'s 1,200 steps."""
+    out = tmp_path_factory.mktemp("short")
+    train_experts(["reach-v3"], out, SHORT)
+    return out
+
+
+@pytest.fixture(scope="module")
+def hopeless_experts(tmp_path_factory):
+    """``HOPELESS`` experts of pick-place and shelf-place, trained in two worker processes:
+    the folder and the summaries."""
+    out = tmp_path_factory.mktemp("hopeless")
+    tasks = ["pick-place-v3", "shelf-place-v3"]
+    return out, train_experts(tasks, out, HOPELESS, ParallelConfig(workers=2))
 
 
 def test_training_writes_checkpoint_summary_and_logs(reach_experts):
@@ -95,26 +117,26 @@ def test_saved_expert_acts_like_the_live_model(tmp_path):
     np.testing.assert_allclose(got, expected, atol=1e-5)
 
 
-def test_same_seed_same_expert_and_resume(tmp_path, reach_experts):
+def test_same_seed_same_expert_and_resume(tmp_path, short_experts):
     again = tmp_path / "again"
-    train_experts(["reach-v3"], again, TINY)
+    train_experts(["reach-v3"], again, SHORT)
     ours = read_experts_index(again)["reach-v3"]
-    theirs = read_experts_index(reach_experts)["reach-v3"]
+    theirs = read_experts_index(short_experts)["reach-v3"]
     assert ours["identity"] == theirs["identity"]
     # finished: a re-run trains nothing; a larger budget resumes from the saved state
-    assert train_expert("reach-v3", again, TINY)["wall_time_s"] == ours["wall_time_s"]
-    longer = train_expert("reach-v3", again, replace(TINY, timesteps=8000))
-    assert longer["timesteps"] == 8000
+    assert train_expert("reach-v3", again, SHORT)["wall_time_s"] == ours["wall_time_s"]
+    longer = train_expert("reach-v3", again, replace(SHORT, timesteps=1600))
+    assert longer["timesteps"] == 1600
     steps = [json.loads(line)["step"] for line in (again / "reach-v3/metrics.jsonl").open()]
-    assert steps == [2000, 4000, 6000, 8000]
+    assert steps == [400, 800, 1200, 1600]
     assert main(["expert", "train", "--tasks", "reach-v3", "--out", str(again),
-                 "--timesteps", "8000", "--hidden", "64"]) == 2  # fmt: skip
+                 "--timesteps", "1600", "--hidden", "64"]) == 2  # fmt: skip
 
 
 def test_killed_training_resumes_from_its_last_evaluation(tmp_path):
     out = tmp_path / "experts"
     default = asdict(PPOConfig())
-    options = [f"--{k.replace('_', '-')}={v}" for k, v in asdict(TINY).items() if v != default[k]]
+    options = [f"--{k.replace('_', '-')}={v}" for k, v in asdict(SHORT).items() if v != default[k]]
     cmd = [sys.executable, "-m", "demoformer.cli", "expert", "train", "--tasks", "reach-v3",
            "--out", str(out), *options]  # fmt: skip
     proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -127,9 +149,9 @@ def test_killed_training_resumes_from_its_last_evaluation(tmp_path):
     assert state.exists() and not (out / "reach-v3/expert.json").exists()
     assert main(cmd[3:]) == 0
     summary = read_experts_index(out)["reach-v3"]
-    assert summary["timesteps"] == TINY.timesteps
+    assert summary["timesteps"] == SHORT.timesteps
     steps = [json.loads(line)["step"] for line in (out / "reach-v3/metrics.jsonl").open()]
-    assert steps == [2000, 4000, 6000]
+    assert steps == [400, 800, 1200]
 
 
 def test_collect_with_learned_expert_stores_only_successes(tmp_path, reach_experts):
@@ -152,17 +174,17 @@ def test_collect_with_learned_expert_stores_only_successes(tmp_path, reach_exper
     assert main(["collect", "--tasks", "reach-v3", "--num-demos", "4", "--out", str(out)]) == 2
 
 
-def test_expert_that_never_succeeds_stores_nothing(tmp_path, capsys):
-    experts = tmp_path / "experts"
-    config = replace(TINY, timesteps=400, eval_every=400, eval_episodes=2, report_episodes=3)
-    summaries = train_experts(
-        ["pick-place-v3", "shelf-place-v3"], experts, config, ParallelConfig(workers=2)
-    )
+def test_experts_train_in_worker_processes_and_on_ray_alike(hopeless_experts, tmp_path):
+    _, summaries = hopeless_experts
     assert sorted(summaries) == ["pick-place-v3", "shelf-place-v3"]  # two worker processes
     assert summaries["pick-place-v3"]["success_rate"] == 0.0
     ray = ParallelConfig(backend="ray", workers=1)
-    on_ray = train_experts(["pick-place-v3"], tmp_path / "ray", config, ray)
+    on_ray = train_experts(["pick-place-v3"], tmp_path / "ray", HOPELESS, ray)
     assert on_ray["pick-place-v3"]["identity"] == summaries["pick-place-v3"]["identity"]
+
+
+def test_expert_that_never_succeeds_stores_nothing(hopeless_experts, tmp_path, capsys):
+    experts, _ = hopeless_experts
     out = tmp_path / "data"
     assert collect(["pick-place-v3"], out, num_demos=2, workers=1, progress_bar=False,
                    expert="ppo", experts=str(experts)) == {}  # fmt: skip
