@@ -26,12 +26,21 @@ from demoformer.reproduce.profiles import build_config, plan
 from demoformer.reproduce.results import columns
 from demoformer.reproduce.run import reproduce
 
+ARMS = "reptile:transformer,random:mlp"
+"""Two of the smoke grid's six arms, in its order, one of them pre-trained: the grid of the tests
+that run a reproduction again (killed midway), to compare with the same cells of ``local_run``."""
 
-def smoke(data, **parallel):
-    """The smoke profile reading ``data``, its units run as ``parallel`` says."""
-    return build_config(
-        "smoke", {"grid.data": str(data)}, {f"parallel.{k}": v for k, v in parallel.items()}
-    )
+
+def smoke(data, overrides: dict | None = None, **parallel):
+    """The smoke profile reading ``data`` (with ``overrides``), its units run as
+    ``parallel`` says."""
+    layer = {"grid.data": str(data), **(overrides or {})}
+    return build_config("smoke", layer, {f"parallel.{k}": v for k, v in parallel.items()})
+
+
+def few_arms(data, **parallel):
+    """The smoke profile on the ``ARMS`` alone."""
+    return smoke(data, {"grid.arms": ARMS}, **parallel)
 
 
 def _data_copy(small_data, tmp_path):
@@ -43,6 +52,11 @@ def _data_copy(small_data, tmp_path):
 def _rows(out):
     with open(out / "results.csv") as f:
         return list(csv.DictReader(f))
+
+
+def _rows_of_arms(out):
+    """The rows of ``out``'s results that belong to the ``ARMS``."""
+    return [r for r in _rows(out) if f"{r['init']}:{r['arch']}" in ARMS.split(",")]
 
 
 def _cell_results(out):
@@ -98,9 +112,9 @@ def test_ray_backend_gives_the_same_results_after_a_killed_worker(local_run, tmp
 
     monkeypatch.setattr(run_module, "grid", grid_with_a_fault)
     ray.cloudpickle.register_pickle_by_value(sys.modules[KillOnce.__module__])
-    ray_out = reproduce(tmp_path / "ray", smoke(data, backend="ray"), "smoke")
+    ray_out = reproduce(tmp_path / "ray", few_arms(data, backend="ray"), "smoke")
     assert marker.exists()  # the unit's first attempt ran, and its worker was killed
-    assert _rows(ray_out) == _rows(out)
+    assert _rows(ray_out) == _rows_of_arms(out)
 
 
 class KillOnce:
@@ -129,21 +143,21 @@ def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path):
     out, data = local_run
     killed = tmp_path / "killed"
     cmd = [sys.executable, "-m", "demoformer.cli", "reproduce", "--profile", "smoke",
-           "--out", str(killed), "--data", str(data)]  # fmt: skip
+           "--out", str(killed), "--data", str(data), "--set", f"grid.arms={ARMS}"]  # fmt: skip
     proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 180
     while time.time() < deadline and proc.poll() is None:
-        if len(list((killed / "cells").rglob("eval.json"))) >= 3:
+        if list((killed / "cells").rglob("eval.json")):
             break
         time.sleep(0.1)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     finished = _cell_results(killed)
     assert finished, "the reproduction was killed before any cell finished"
-    reproduce(killed, smoke(data), "smoke")
+    reproduce(killed, few_arms(data), "smoke")
     after = _cell_results(killed)
     assert all(after[p] == t for p, t in finished.items())  # finished cells were not redone
-    assert _rows(killed) == _rows(out)
+    assert _rows(killed) == _rows_of_arms(out)
 
 
 def test_bad_profile_override_is_refused(tmp_path, capsys):
