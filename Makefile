@@ -19,13 +19,15 @@ run: $(STAMP)
 
 # pytest-xdist: one test process a core; each test file stays in one process (its module
 # fixtures are built once), and the session's small dataset is collected once for all of them.
+# test-fast stays serial: its tests are short, and starting the processes cost more than it
+# saved (docs/development.md).
 XDIST := -n auto --dist loadfile
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(XDIST) tests
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q $(XDIST) -m "not sim" tests
+	$(BIN)/python -m pytest -q -m "not sim" tests
 
 install: $(STAMP)
 
