@@ -27,6 +27,7 @@ def test_a_run_missing_a_field_in_its_config_resumes_to_the_same_weights(
     saved = json.loads(path.read_text())
     assert saved["schema_version"] == SCHEMA_VERSION
     del saved["pretrain"]["obs_noise"], saved["pretrain"]["validation"]["criterion"]
+    del saved["pretrain"]["translate"], saved["pretrain"]["demo_dropout"]
     del saved["schema_version"], saved["runtime"]  # as the first layout saved it
     saved["pretrain"]["device"] = "cpu"
     path.write_text(json.dumps(saved))

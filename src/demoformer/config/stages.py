@@ -48,6 +48,15 @@ class FinetuneSpec(Section):
     obs_noise: float = ranged(0.0, 0)
     """Std of Gaussian noise added to the normalised observations of the imitated episode and of
     the conditioning demonstration during training steps (0: off); never applied at evaluation."""
+    translate: float = ranged(0.0, 0)
+    """Half-width in metres (at least 0; 0: off) of a random translation, uniform per axis and
+    drawn per pair in training steps, added to every present position slot (hand, objects, goal,
+    both frames) of the imitated episode and of its conditioning demonstration alike, so that the
+    differences of positions and the actions stay as they were; never applied at evaluation."""
+    demo_dropout: float = ranged(0.0, 0.0, 1.0, "open-high")
+    """Probability, in [0, 1) (0: off), that each step the policy reads of the conditioning
+    demonstration is masked out of attention in a training step, at least one step kept (temporal
+    dropout, as in one-shot imitation); never applied at evaluation."""
 
 
 @dataclass
@@ -171,6 +180,17 @@ class PretrainConfig(Section):
     """Std of Gaussian noise added to the normalised observations of the imitated episode and of
     the conditioning demonstration during training steps (0: off); never applied at evaluation,
     nor in the validation fine-tuning of early stopping."""
+    translate: float = ranged(0.0, 0)
+    """Half-width in metres (at least 0; 0: off) of a random translation, uniform per axis and
+    drawn per pair in training steps, added to every present position slot (hand, objects, goal,
+    both frames) of the imitated episode and of its conditioning demonstration alike, so that the
+    differences of positions and the actions stay as they were; never applied at evaluation,
+    nor in the validation fine-tuning of early stopping."""
+    demo_dropout: float = ranged(0.0, 0.0, 1.0, "open-high")
+    """Probability, in [0, 1) (0: off), that each step the policy reads of the conditioning
+    demonstration is masked out of attention in a training step, at least one step kept (temporal
+    dropout, as in one-shot imitation); never applied at evaluation, nor in the validation
+    fine-tuning of early stopping."""
     reptile: ReptileConfig = field(default_factory=ReptileConfig)
     """Reptile's inner loop and meta-update."""
     validation: ValidationConfig = field(default_factory=ValidationConfig)

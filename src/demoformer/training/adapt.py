@@ -12,7 +12,7 @@ import torch
 from demoformer.config import FinetuneSpec
 from demoformer.data.pairs import PairBatch, all_pairs, collate_pairs
 from demoformer.data.store import Demo
-from demoformer.training.augment import noise_generator, noisy_loss
+from demoformer.training.augment import Augmentation, augmented_loss, noise_generator
 from demoformer.training.loss import batch_loss
 from demoformer.training.methods import finetune_method, register_method
 
@@ -69,16 +69,17 @@ def adam(
     on_step: Callable[[int], None] | None = None,
 ) -> list[float]:
     """``spec.steps`` Adam steps on batches of all pairs of ``demos`` (a lone demo pairs with
-    itself), each pair once per pass in ``rng``'s order; ``spec.obs_noise`` > 0 adds
-    observation noise from a generator seeded by ``rng``."""
+    itself), each pair once per pass in ``rng``'s order; the spec's augmentation
+    (``translate``, ``obs_noise``, ``demo_dropout``) draws from a generator seeded by ``rng``."""
     device = next(policy.parameters()).device
     pairs = collate_pairs(all_pairs(list(demos))).to(device)
     policy.train()
     optimizer = make_optimizer(policy, spec.lr)
     loss_fn = None
-    if spec.obs_noise > 0:
+    augmentation = Augmentation.of(spec)
+    if augmentation:
         generator = noise_generator(device, int(rng.integers(2**62)))
-        loss_fn = noisy_loss(policy, spec.obs_noise, generator)
+        loss_fn = augmented_loss(policy, augmentation, generator)
     losses = []
     order = np.empty(0, dtype=np.int64)
     batch_size = spec.batch_size

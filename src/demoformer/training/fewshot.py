@@ -139,8 +139,9 @@ class FewShotPolicy:
             "pretrained_method": method,
             "final_loss": self.losses[-1] if self.losses else None,
         }  # fmt: skip
-        if config.obs_noise:
-            self.metadata["obs_noise"] = config.obs_noise
+        for name in ("obs_noise", "translate", "demo_dropout"):
+            if getattr(config, name):
+                self.metadata[name] = getattr(config, name)
         if stopping:
             self.metadata["early_stop"] = stopping
         self.demos, self.task = demos, task

@@ -30,7 +30,7 @@ from demoformer.io.state import STATE_DIR, TrainingState, load_state, save_state
 from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
 from demoformer.training.adapt import make_optimizer, optimizer_step
-from demoformer.training.augment import noise_generator, noisy_loss
+from demoformer.training.augment import Augmentation, augmented_loss, noise_generator
 from demoformer.training.early_stopping import (
     EarlyStopping,
     SuccessFn,
@@ -45,7 +45,7 @@ from demoformer.training.tasks import Tasks, load_tasks
 def validation_spec(config: Config) -> FinetuneSpec:
     """How pre-training's validation fine-tunes each validation task: with test time's method
     (``adapt.method``), the validation's own steps and learning rate, pre-training's batch size
-    and clipping, and no observation noise (a fixed yardstick that measures the weights alone)."""
+    and clipping, and no augmentation (a fixed yardstick that measures the weights alone)."""
     val, pretrain = config.pretrain.validation, config.pretrain
     return FinetuneSpec(method=config.adapt.method, steps=val.steps, lr=val.lr,
                         batch_size=pretrain.batch_size, grad_clip=pretrain.grad_clip)  # fmt: skip
@@ -95,9 +95,10 @@ class Pretraining:
         self.loss = TrainingLoss(self.policy, config.precision, config.compile,
                                  config.length_buckets)  # fmt: skip
         self.noise = None
-        if config.obs_noise > 0:
+        augmentation = Augmentation.of(config)
+        if augmentation:
             self.noise = noise_generator(self.device, config.seed)
-            self.loss = noisy_loss(self.policy, config.obs_noise, self.noise, self.loss)
+            self.loss = augmented_loss(self.policy, augmentation, self.noise, self.loss)
         self.reptile = None
         if config.method == "reptile":
             self.reptile = Reptile(self.policy, self.optimizer, reptile.inner_steps,
