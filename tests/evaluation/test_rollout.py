@@ -1,6 +1,6 @@
 """The batched rollout loop: expert episodes succeed with recorded seeds and phases, finished
-episodes leave the batch, every demonstration can condition the policy, evaluation seeds never
-meet demonstration seeds, and videos are rendered and written."""
+episodes leave the batch, every demonstration (or all of them end to end) can condition the
+policy, evaluation seeds never meet demonstration seeds, and videos are rendered and written."""
 
 from __future__ import annotations
 
@@ -32,9 +32,11 @@ class CountingPolicy:
         self.inner = inner
         self.sizes: list[int] = []
         self.reset_rows = 0
+        self.reset_demos = []
 
     def reset(self, demonstrations, batch=None) -> None:
         self.reset_rows = len(demonstrations)
+        self.reset_demos = list(demonstrations)
 
     def act(self, observations: np.ndarray) -> np.ndarray:
         self.sizes.append(len(observations))
@@ -83,6 +85,16 @@ def test_all_demos_mode_feeds_every_demo(demos) -> None:
     policy = CountingPolicy()
     records = rollout(policy, TASK, demos, [eval_seed(0, 0), eval_seed(0, 1)], "all", max_steps=3)
     assert policy.reset_rows == 2 * len(demos) and policy.sizes == [2 * len(demos)] * 3
+    assert [r["demo_seed"] for r in records] == [None, None]
+
+
+def test_concat_mode_conditions_every_episode_on_all_demos_end_to_end(demos) -> None:
+    policy = CountingPolicy()
+    seeds = [eval_seed(0, 0), eval_seed(0, 1)]
+    records = rollout(policy, TASK, demos, seeds, "concat", max_steps=3)
+    assert policy.reset_rows == 2 and policy.sizes == [2] * 3
+    whole = np.concatenate([d.obs for d in demos])
+    assert all(np.array_equal(d.obs, whole) for d in policy.reset_demos)
     assert [r["demo_seed"] for r in records] == [None, None]
 
 

@@ -12,7 +12,7 @@ from demoformer.errors import UserError
 
 Method = Literal["reptile", "multitask", "single"]
 Start = Literal["pretrained", "random"]
-DemoSelect = Literal["seed", "all", "nearest"]
+DemoSelect = Literal["seed", "all", "nearest", "concat"]
 ExpertKind = Literal["scripted", "ppo"]
 Backend = Literal["local", "ray"]
 Activation = Literal["tanh", "relu", "elu"]

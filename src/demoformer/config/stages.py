@@ -57,6 +57,10 @@ class FinetuneSpec(Section):
     """Probability, in [0, 1) (0: off), that each step the policy reads of the conditioning
     demonstration is masked out of attention in a training step, at least one step kept (temporal
     dropout, as in one-shot imitation); never applied at evaluation."""
+    condition: Literal["one", "others"] = "one"
+    """What a fine-tuning pair is conditioned on: one: another of the K demonstrations (all
+    K (K - 1) ordered pairs); others: the other K - 1 demonstrations end to end, sub-sampled to
+    the policy's token budget (K pairs); evaluate such a policy with eval.demo_select concat."""
 
 
 @dataclass
@@ -251,7 +255,8 @@ class EvalConfig(Section):
     demo_select: DemoSelect = "seed"
     """seed: one of the K demonstrations per episode (drawn by its seed); all: average the
     actions over K; nearest: the demonstration whose first observation is closest to the
-    episode's (Euclidean, raw observation)."""
+    episode's (Euclidean, raw observation); concat: all K end to end, sub-sampled to the
+    policy's token budget (for a policy fine-tuned with adapt.condition others)."""
     max_steps: int = ranged(250, 1, 500)
     """Step limit per episode, in [1, 500] (Meta-World's own is 500)."""
     full_return: bool = False

@@ -77,6 +77,26 @@ def all_pairs(demos: Sequence[Demo]) -> list[tuple[Demo, Demo]]:
     return [(m, n) for i, m in enumerate(demos) for j, n in enumerate(demos) if i != j]
 
 
+def concatenated(demos: Sequence[Demo]) -> Demo:
+    """One conditioning demonstration: the steps of ``demos`` end to end, in their order (the
+    policy sub-samples it to its token budget as any other); its seed is the first's."""
+    if len(demos) == 1:
+        return demos[0]
+    obs, actions, rewards = (np.concatenate([getattr(d, name) for d in demos])
+                             for name in ("obs", "actions", "rewards"))  # fmt: skip
+    return Demo(obs, actions, rewards, demos[0].seed, demos[0].task)
+
+
+def conditioning_pairs(demos: Sequence[Demo], condition: str = "one") -> list[tuple[Demo, Demo]]:
+    """The fine-tuning pairs of ``demos``: ``one``, every ordered pair (``all_pairs``);
+    ``others``, each demonstration imitated while conditioned on all the others concatenated (a
+    lone demonstration pairs with itself)."""
+    if condition == "one" or len(demos) == 1:
+        return all_pairs(demos)
+    return [(m, concatenated([n for j, n in enumerate(demos) if j != i]))
+            for i, m in enumerate(demos)]  # fmt: skip
+
+
 class PackedDemos:
     """Every demonstration of several tasks in two flat tensors on the training device (one row
     a step, all demonstrations end to end, one zero row last for padding), so that a padded batch

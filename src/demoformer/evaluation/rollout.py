@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from demoformer.config import DEMO_SELECTS, EvalConfig
+from demoformer.data.pairs import concatenated
 from demoformer.data.store import Demo
 from demoformer.envs.catalog import ACTION_DIM, MAX_EPISODE_STEPS
 from demoformer.envs.factory import make_envs, reset_to_seed
@@ -25,7 +26,7 @@ class RolloutSpec:
     validation's success in simulation."""
 
     demo_select: str = "seed"
-    """seed, all or nearest (``eval.demo_select``)."""
+    """seed, all, nearest or concat (``eval.demo_select``)."""
     max_steps: int = 500
     """Step limit per episode."""
     stop_at_success: bool = True
@@ -75,6 +76,8 @@ def rollout(
     if demo_select == "nearest":
         chosen = nearest_demos(demos, obs)
         row_demos = [demos[c] for c in chosen]
+    if demo_select == "concat":
+        row_demos = [concatenated(demos)] * len(seeds)
     for i, env in enumerate(envs if on_step else ()):
         on_step(i, env)
     n = len(seeds)
@@ -117,7 +120,8 @@ def rollout(
         add_stats(stats, timing)
     records = []
     for i, (s, c) in enumerate(zip(seeds, chosen, strict=True)):
-        record = {"seed": int(s), "demo_seed": int(demos[c].seed) if rows == 1 else None,
+        one = demo_select in ("seed", "nearest")
+        record = {"seed": int(s), "demo_seed": int(demos[c].seed) if one else None,
                   "success": bool(success[i]), "return": float(returns[i]),
                   "length": int(lengths[i])}  # fmt: skip
         for tracker in trackers[i]:

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from demoformer.config import FinetuneSpec
-from demoformer.data.pairs import PairBatch, all_pairs, collate_pairs
+from demoformer.data.pairs import PairBatch, collate_pairs, concatenated, conditioning_pairs
 from demoformer.data.store import Demo
 from demoformer.training.augment import Augmentation, augmented_loss, noise_generator
 from demoformer.training.loss import batch_loss
@@ -68,11 +68,12 @@ def adam(
     spec: FinetuneSpec,
     on_step: Callable[[int], None] | None = None,
 ) -> list[float]:
-    """``spec.steps`` Adam steps on batches of all pairs of ``demos`` (a lone demo pairs with
-    itself), each pair once per pass in ``rng``'s order; the spec's augmentation
-    (``translate``, ``obs_noise``, ``demo_dropout``) draws from a generator seeded by ``rng``."""
+    """``spec.steps`` Adam steps on batches of the pairs of ``demos`` that ``spec.condition``
+    names (``conditioning_pairs``), each pair once per pass in ``rng``'s order; the spec's
+    augmentation (``translate``, ``obs_noise``, ``demo_dropout``) draws from a generator seeded by
+    ``rng``."""
     device = next(policy.parameters()).device
-    pairs = collate_pairs(all_pairs(list(demos))).to(device)
+    pairs = collate_pairs(conditioning_pairs(list(demos), spec.condition)).to(device)
     policy.train()
     optimizer = make_optimizer(policy, spec.lr)
     loss_fn = None
@@ -111,7 +112,12 @@ def pairs_loss(policy: torch.nn.Module, pairs: list[tuple[Demo, Demo]], chunk: i
     return total / max(steps, 1)
 
 
-def heldout_pairs(adapt_demos: Sequence[Demo], heldout: Sequence[Demo]) -> list[tuple[Demo, Demo]]:
+def heldout_pairs(
+    adapt_demos: Sequence[Demo], heldout: Sequence[Demo], condition: str = "one"
+) -> list[tuple[Demo, Demo]]:
     """Pairs that measure an adapted policy as it is used: imitate a held-out demonstration
-    while conditioned on one of the demonstrations it was adapted on."""
+    while conditioned on one of the demonstrations it was adapted on (``condition`` others: on
+    all of them concatenated)."""
+    if condition == "others":
+        return [(m, concatenated(adapt_demos)) for m in heldout]
     return [(m, n) for m in heldout for n in adapt_demos]

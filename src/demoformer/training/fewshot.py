@@ -142,6 +142,8 @@ class FewShotPolicy:
         for name in ("obs_noise", "translate", "demo_dropout"):
             if getattr(config, name):
                 self.metadata[name] = getattr(config, name)
+        if config.condition != "one":
+            self.metadata["condition"] = config.condition
         if stopping:
             self.metadata["early_stop"] = stopping
         self.demos, self.task = demos, task

@@ -42,7 +42,7 @@ def fold_curve(
     others = [d for i, d in enumerate(demos) if i != j]
     if renormalize:
         scratch.set_normalization(*normalization_stats(others))
-    pairs = heldout_pairs(others, [demos[j]])
+    pairs = heldout_pairs(others, [demos[j]], spec.condition)
     losses = {0: pairs_loss(scratch, pairs)}
 
     def measure(step: int) -> None:
