@@ -27,6 +27,7 @@ def test_a_run_missing_a_field_in_its_config_resumes_to_the_same_weights(
     saved = json.loads(path.read_text())
     assert saved["schema_version"] == SCHEMA_VERSION
     del saved["pretrain"]["obs_noise"], saved["pretrain"]["validation"]["criterion"]
+    del saved["pretrain"]["translate"], saved["pretrain"]["demo_dropout"]
     del saved["schema_version"], saved["runtime"]  # as the first layout saved it
     saved["pretrain"]["device"] = "cpu"
     path.write_text(json.dumps(saved))
@@ -66,8 +67,9 @@ def test_validation_fine_tunes_by_the_adapt_spec_for_its_own_steps():
     from demoformer.training.pretrain import validation_spec
 
     config = Config().override({"adapt.lr": 3e-4, "adapt.batch_size": 8, "adapt.steps": 500,
-                                "adapt.obs_noise": 0.1,
+                                "adapt.obs_noise": 0.1, "adapt.translate": 0.05,
                                 "pretrain.validation.steps": 7})  # fmt: skip
     spec = validation_spec(config)
     assert (spec.lr, spec.batch_size, spec.steps, spec.obs_noise) == (3e-4, 8, 7, 0.0)
+    assert spec.translate == 0.0  # validation is a fixed yardstick: no augmentation
     assert spec.method == config.adapt.method and spec.grad_clip == config.adapt.grad_clip

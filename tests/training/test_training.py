@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 import torch
 
-from demoformer.cli import main
 from demoformer.config import Config
 from demoformer.data.pairs import PairBatch, all_pairs, collate_pairs
 from demoformer.data.store import Demo, DemoDataset, task_file, write_task_file
@@ -193,34 +192,6 @@ def test_validation_curve_and_best_step_are_logged(small_data, tmp_path, tiny_co
     best = min(vals, key=lambda r: r["val_loss"])
     _, meta = load_policy(tmp_path / "run")
     assert meta["best_step"] == best["step"] == records[-1]["best_step"]
-
-
-@pytest.mark.sim
-def test_train_early_stops_on_simulated_validation_success(small_data, tmp_path, tiny_sizes):
-    out = tmp_path / "run"
-    sets = {**tiny_sizes, "pretrain.steps": 20, "pretrain.eval_every": 10}
-    argv = ["train", "--method", "multitask", "--setting", "reach-to-pick-place", "--tasks",
-            "reach-v3,button-press-v3", "--data", str(small_data), "--out", str(out),
-            "--val-demos", "2", "--val-heldout", "2", "--val-steps", "2", "--batch-size", "8",
-            "--val-criterion", "success", "--val-episodes", "2", "--set", "eval.max_steps=15",
-            *[a for k, v in sets.items() for a in ("--set", f"{k}={v}")]]  # fmt: skip
-    assert main(argv) == 0
-    records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
-    vals = [r for r in records if "val_loss" in r]
-    assert [r["step"] for r in vals] == [10, 20]
-    for r in vals:
-        per_task = r["val_success_per_task"]
-        assert set(per_task) == set(PICK_VAL)
-        assert all(v in (0.0, 0.5, 1.0) for v in per_task.values())  # 2 episodes a task
-        assert r["val_success"] == sum(per_task.values()) / len(PICK_VAL)
-    best = max(vals, key=lambda r: (r["val_success"], -r["val_loss"]))
-    assert records[-1]["best_step"] == best["step"]
-    assert records[-1]["best_val_success"] == best["val_success"]
-    saved = json.loads((out / "config.json").read_text())
-    validation = saved["pretrain"]["validation"]
-    assert (validation["criterion"], validation["episodes"]) == ("success", 2)
-    assert saved["eval"] == dict(demo_select="seed", max_steps=15, full_return=False, seed=0)
-    assert saved["adapt"] == dict(method="adam", lr=1e-3, batch_size=16, grad_clip=1.0)
 
 
 @pytest.mark.sim

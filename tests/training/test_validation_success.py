@@ -10,8 +10,10 @@ import json
 import pytest
 import torch
 
+from demoformer.cli import main
 from demoformer.config import Config
 from demoformer.config.args import as_dict
+from demoformer.envs.catalog import PICK_VAL
 from demoformer.errors import UserError
 from demoformer.reproduce import run as run_module
 from demoformer.training.early_stopping import EarlyStopping
@@ -119,3 +121,31 @@ def test_success_criterion_without_a_validator_is_a_one_line_error(toys, toy_dat
     assert run_module._what(old) == run_module._what(as_dict(Config()))
     by_success = Config().override({"pretrain.validation.criterion": "success"})
     assert run_module._what(old) != run_module._what(as_dict(by_success))
+
+
+@pytest.mark.sim
+def test_train_early_stops_on_simulated_validation_success(small_data, tmp_path, tiny_sizes):
+    out = tmp_path / "run"
+    sets = {**tiny_sizes, "pretrain.steps": 20, "pretrain.eval_every": 10}
+    argv = ["train", "--method", "multitask", "--setting", "reach-to-pick-place", "--tasks",
+            "reach-v3,button-press-v3", "--data", str(small_data), "--out", str(out),
+            "--val-demos", "2", "--val-heldout", "2", "--val-steps", "2", "--batch-size", "8",
+            "--val-criterion", "success", "--val-episodes", "2", "--set", "eval.max_steps=15",
+            *[a for k, v in sets.items() for a in ("--set", f"{k}={v}")]]  # fmt: skip
+    assert main(argv) == 0
+    records = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    vals = [r for r in records if "val_loss" in r]
+    assert [r["step"] for r in vals] == [10, 20]
+    for r in vals:
+        per_task = r["val_success_per_task"]
+        assert set(per_task) == set(PICK_VAL)
+        assert all(v in (0.0, 0.5, 1.0) for v in per_task.values())  # 2 episodes a task
+        assert r["val_success"] == sum(per_task.values()) / len(PICK_VAL)
+    best = max(vals, key=lambda r: (r["val_success"], -r["val_loss"]))
+    assert records[-1]["best_step"] == best["step"]
+    assert records[-1]["best_val_success"] == best["val_success"]
+    saved = json.loads((out / "config.json").read_text())  # what its validation used
+    assert saved["pretrain"]["validation"]["criterion"] == "success"
+    assert saved["eval"] == dict(demo_select="seed", max_steps=15, full_return=False, seed=0)
+    assert saved["adapt"] == dict(method="adam", lr=1e-3, batch_size=16, grad_clip=1.0,
+                                  condition="one")  # fmt: skip

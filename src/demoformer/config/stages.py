@@ -48,6 +48,19 @@ class FinetuneSpec(Section):
     obs_noise: float = ranged(0.0, 0)
     """Std of Gaussian noise added to the normalised observations of the imitated episode and of
     the conditioning demonstration during training steps (0: off); never applied at evaluation."""
+    translate: float = ranged(0.0, 0)
+    """Half-width in metres (at least 0; 0: off) of a random translation, uniform per axis and
+    drawn per pair in training steps, added to every present position slot (hand, objects, goal,
+    both frames) of the imitated episode and of its conditioning demonstration alike, so that the
+    differences of positions and the actions stay as they were; never applied at evaluation."""
+    demo_dropout: float = ranged(0.0, 0.0, 1.0, "open-high")
+    """Probability, in [0, 1) (0: off), that each step the policy reads of the conditioning
+    demonstration is masked out of attention in a training step, at least one step kept (temporal
+    dropout, as in one-shot imitation); never applied at evaluation."""
+    condition: Literal["one", "others"] = "one"
+    """What a fine-tuning pair is conditioned on: one: another of the K demonstrations (all
+    K (K - 1) ordered pairs); others: the other K - 1 demonstrations end to end, sub-sampled to
+    the policy's token budget (K pairs); evaluate such a policy with eval.demo_select concat."""
 
 
 @dataclass
@@ -171,6 +184,17 @@ class PretrainConfig(Section):
     """Std of Gaussian noise added to the normalised observations of the imitated episode and of
     the conditioning demonstration during training steps (0: off); never applied at evaluation,
     nor in the validation fine-tuning of early stopping."""
+    translate: float = ranged(0.0, 0)
+    """Half-width in metres (at least 0; 0: off) of a random translation, uniform per axis and
+    drawn per pair in training steps, added to every present position slot (hand, objects, goal,
+    both frames) of the imitated episode and of its conditioning demonstration alike, so that the
+    differences of positions and the actions stay as they were; never applied at evaluation,
+    nor in the validation fine-tuning of early stopping."""
+    demo_dropout: float = ranged(0.0, 0.0, 1.0, "open-high")
+    """Probability, in [0, 1) (0: off), that each step the policy reads of the conditioning
+    demonstration is masked out of attention in a training step, at least one step kept (temporal
+    dropout, as in one-shot imitation); never applied at evaluation, nor in the validation
+    fine-tuning of early stopping."""
     reptile: ReptileConfig = field(default_factory=ReptileConfig)
     """Reptile's inner loop and meta-update."""
     validation: ValidationConfig = field(default_factory=ValidationConfig)
@@ -231,7 +255,8 @@ class EvalConfig(Section):
     demo_select: DemoSelect = "seed"
     """seed: one of the K demonstrations per episode (drawn by its seed); all: average the
     actions over K; nearest: the demonstration whose first observation is closest to the
-    episode's (Euclidean, raw observation)."""
+    episode's (Euclidean, raw observation); concat: all K end to end, sub-sampled to the
+    policy's token budget (for a policy fine-tuned with adapt.condition others)."""
     max_steps: int = ranged(250, 1, 500)
     """Step limit per episode, in [1, 500] (Meta-World's own is 500)."""
     full_return: bool = False

@@ -33,7 +33,12 @@ from demoformer.io.state import STATE_DIR, TrainingState, load_state, save_state
 from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
 from demoformer.training.adapt import make_optimizer, optimizer_step
-from demoformer.training.augment import noise_generator, noisy_loss
+from demoformer.training.augment import (
+    AUGMENTATIONS,
+    Augmentation,
+    augmented_loss,
+    noise_generator,
+)
 from demoformer.training.early_stopping import (
     EarlyStopping,
     SuccessFn,
@@ -47,16 +52,17 @@ from demoformer.training.tasks import Tasks, load_tasks
 
 def validation_spec(config: Config) -> FinetuneSpec:
     """How pre-training's validation fine-tunes each validation task: test time's spec (the
-    ``adapt`` section) for the validation's own number of steps, without observation noise (a
-    fixed yardstick that measures the weights alone)."""
+    ``adapt`` section) for the validation's own number of steps, without augmentation (a fixed
+    yardstick that measures the weights alone)."""
     adapt = {f.name: getattr(config.adapt, f.name) for f in dataclasses.fields(FinetuneSpec)}
-    return FinetuneSpec(**adapt | dict(steps=config.pretrain.validation.steps, obs_noise=0.0))
+    off = dict.fromkeys(AUGMENTATIONS, 0.0)
+    return FinetuneSpec(**adapt | off | dict(steps=config.pretrain.validation.steps))
 
 
 def validation_adapt(spec: FinetuneSpec) -> dict[str, Any]:
     """The ``adapt`` fields a pre-training's validation fine-tunes by, as its run records them
-    (its steps are the validation's own; observation noise is off)."""
-    return {k: v for k, v in as_dict(spec).items() if k not in ("steps", "obs_noise")}
+    (its steps are the validation's own; augmentation is off)."""
+    return {k: v for k, v in as_dict(spec).items() if k not in ("steps", *AUGMENTATIONS)}
 
 
 def validation_rollout(config: Config) -> dict[str, Any] | None:
@@ -106,9 +112,10 @@ class Pretraining:
         self.loss = TrainingLoss(self.policy, config.precision, config.compile,
                                  config.length_buckets)  # fmt: skip
         self.noise = None
-        if config.obs_noise > 0:
+        augmentation = Augmentation.of(config)
+        if augmentation:
             self.noise = noise_generator(self.device, config.seed)
-            self.loss = noisy_loss(self.policy, config.obs_noise, self.noise, self.loss)
+            self.loss = augmented_loss(self.policy, augmentation, self.noise, self.loss)
         self.reptile = None
         if config.method == "reptile":
             self.reptile = Reptile(self.policy, self.optimizer, reptile.inner_steps,
