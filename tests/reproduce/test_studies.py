@@ -7,6 +7,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from demoformer.reproduce.comparisons import across_seeds
 from demoformer.reproduce.studies import pooled_success, ranks, spearman, spearman_interval
 
 
@@ -54,9 +55,9 @@ def test_lever_table_pairs_a_lever_with_the_base_episode_by_episode(tmp_path):
     import sys
     from pathlib import Path
 
-    def study(name: str, wins: dict[str, int]) -> Path:
+    def study(name: str, wins: dict[str, int], seed: int = 0) -> Path:
         for task, n in wins.items():
-            cell = tmp_path / name / "cells/s/reptile-transformer/k5/seed0" / task
+            cell = tmp_path / name / f"cells/s/reptile-transformer/k5/seed{seed}" / task
             cell.mkdir(parents=True)
             episodes = [{"episode": i, "success": i < n} for i in range(20)]
             (cell / "eval.json").write_text(json.dumps({"per_episode": episodes}))
@@ -70,3 +71,24 @@ def test_lever_table_pairs_a_lever_with_the_base_episode_by_episode(tmp_path):
     rows = {r["task"]: r for r in json.loads(out.read_text())["levers"]["lever"]}
     assert rows["a-v3"]["difference"]["mean"] == 0.75 and rows["a-v3"]["verdict"] == "A > B"
     assert rows["b-v3"]["difference"]["mean"] == 0.0 and rows["pooled"]["difference"]["n"] == 40
+    assert (
+        rows["pooled"]["per_seed"] == {"0": 0.375} and rows["pooled"]["across_seeds"]["seeds"] == 1
+    )
+    base1, lever1 = study("base1", {"a-v3": 5}, seed=1), study("lever1", {"a-v3": 10}, seed=1)
+    joined = [f"{base}+{base1}", f"{lever}+{lever1}"]
+    subprocess.run([sys.executable, str(script), *joined, "--json", str(out)], check=True,
+                   capture_output=True)  # fmt: skip
+    pooled = json.loads(out.read_text())["levers"]["lever+lever1"][-1]
+    assert pooled["per_seed"] == {"0": 0.375, "1": 0.25} and pooled["difference"]["n"] == 60
+    assert pooled["across_seeds"]["mean"] == 0.3125 and pooled["across_seeds"]["seeds"] == 2
+    again = subprocess.run([sys.executable, str(script), f"{base}+{base}", str(lever), "--json",
+                            str(out)], capture_output=True, text=True)  # fmt: skip
+    assert again.returncode == 2 and "repeats seeds" in again.stderr
+
+
+def test_across_seeds_is_a_student_t_interval_over_the_seeds():
+    d = across_seeds([0.75, 0.25])  # mean 0.5, standard error 0.25, t(0.975, 1) = 12.706
+    assert math.isclose(d["mean"], 0.5) and d["seeds"] == 2
+    assert math.isclose(d["low"], 0.5 - 12.7062 * 0.25, rel_tol=1e-4)
+    assert math.isclose(d["high"], 0.5 + 12.7062 * 0.25, rel_tol=1e-4)
+    assert math.isnan(across_seeds([0.3])["low"]) and across_seeds([0.3])["mean"] == 0.3

@@ -63,6 +63,19 @@ def paired_difference(a: np.ndarray, b: np.ndarray, seed: int = 0) -> dict[str, 
     return {"mean": float(diff.mean()), "low": float(low), "high": float(high), "n": diff.size}
 
 
+def across_seeds(differences: list[float]) -> dict[str, float]:
+    """Mean of per-pre-training-seed differences with its 95% Student-t interval over the seeds:
+    the spread between seeds, which an episode bootstrap leaves out (nan bounds below 2 seeds)."""
+    from scipy import stats
+
+    d = np.asarray(differences, dtype=float)
+    mean, n = (float(d.mean()) if d.size else float("nan")), int(d.size)
+    if n < 2:
+        return {"mean": mean, "low": float("nan"), "high": float("nan"), "seeds": n}
+    half = float(stats.t.ppf(0.975, n - 1) * d.std(ddof=1) / np.sqrt(n))
+    return {"mean": mean, "low": mean - half, "high": mean + half, "seeds": n}
+
+
 def verdict(diff: dict[str, float]) -> str:
     """ "A > B" or "A < B" when the 95% interval excludes zero, else "no difference"."""
     return "A > B" if diff["low"] > 0 else "A < B" if diff["high"] < 0 else "no difference"
