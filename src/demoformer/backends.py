@@ -29,6 +29,9 @@ class Unit:
     after: str | None = None
     work: float = 1.0
     """Its expected work (seconds of one core): its weight in the progress bar."""
+    done: Callable[[], Any] | None = None
+    """For a unit whose work is already done: reads its result in this process, so that no
+    worker starts for it (a finished reproduction's re-run starts none)."""
 
 
 class _Local:
@@ -103,6 +106,11 @@ def busy_fraction(spans: dict[str, tuple[float, float]], workers: int, wall_s: f
     return sum(end - start for start, end in spans.values()) / max(workers * wall_s, 1e-9)
 
 
+def _executor(backend: str, workers: int, address: str | None, retries: int) -> _Local | _Ray:
+    """The local process pool of ``workers``, or the Ray instance (or cluster at ``address``)."""
+    return _Local(workers) if backend == "local" else _Ray(workers, address, retries)
+
+
 def run_units(
     units: list[Unit],
     backend: str,
@@ -117,24 +125,41 @@ def run_units(
     a unit whose worker died is retried up to ``retries`` times, so a unit must give the same
     result when it is run again over what a killed attempt left (every unit resumes or redoes
     its own run folder). Local units start in ``priority`` order as cores free up; each unit's
-    wall-clock (start, end) in its worker goes into ``spans`` when given."""
+    wall-clock (start, end) in its worker goes into ``spans`` when given. Units already ``done``
+    are read here first; the workers (no more local ones than units to run) start only if any
+    unit is left to run."""
     if backend not in BACKENDS:
         raise UserError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
-    executor = _Local(workers) if backend == "local" else _Ray(workers, address, retries)
     results: dict[str, Any] = {}
-    waiting = list(units)
-    running: dict[Any, Unit] = {}
+    waiting = [u for u in units if u.done is None]
+    if backend == "local":
+        workers = min(workers, len(waiting))
     order, slots = priority(units), workers if backend == "local" else len(units)
+    executor = None
+    running: dict[Any, Unit] = {}
     spans = {} if spans is None else spans
     weight = {u.key: round(u.work * 10) for u in units}  # tenths of a second: exact sums
     bar = tqdm(
         total=sum(weight.values()), desc=f"{desc} ({backend})", bar_format=BAR, smoothing=0
     )  # time left from the average rate: units differ too much for a recent one
+
+    def finish(unit: Unit, result: Any) -> None:
+        results[unit.key] = result
+        bar.update(weight[unit.key])
+        bar.set_postfix_str(f"{len(results)}/{len(units)} units", refresh=False)
+        if on_result:
+            on_result(unit, result)
+
     bar.set_postfix_str(f"0/{len(units)} units")
     try:
+        for unit in units:
+            if unit.done is not None:
+                finish(unit, unit.done())
         while waiting or running:
             ready = [u for u in waiting if u.after is None or u.after in results]
             for unit in sorted(ready, key=lambda u: order[u.key])[: slots - len(running)]:
+                if executor is None:  # started once there is a unit to run
+                    executor = _executor(backend, workers, address, retries)
                 waiting.remove(unit)
                 running[executor.submit(unit)] = unit
             if not running:
@@ -142,13 +167,11 @@ def run_units(
                 raise UserError(f"units wait for unknown units: {', '.join(missing)}")
             for handle in executor.wait_any(list(running)):
                 unit = running.pop(handle)
-                results[unit.key], *span = executor.result(handle)
+                result, *span = executor.result(handle)
                 spans[unit.key] = tuple(span)
-                bar.update(weight[unit.key])
-                bar.set_postfix_str(f"{len(results)}/{len(units)} units", refresh=False)
-                if on_result:
-                    on_result(unit, results[unit.key])
+                finish(unit, result)
     finally:
         bar.close()
-        executor.close()
+        if executor is not None:
+            executor.close()
     return results

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from demoformer import backends
 from demoformer.cli import main
 from demoformer.errors import UserError
 from demoformer.reproduce import run as run_module
@@ -89,12 +90,18 @@ def test_smoke_writes_results_and_report(local_run):
     assert "Where episodes end" in report
 
 
+def _no_workers(*args):
+    raise AssertionError("a finished reproduction's re-run started workers")
+
+
 @pytest.mark.sim
-def test_rerun_skips_finished_cells(local_run):
+def test_rerun_skips_finished_cells(local_run, monkeypatch):
     out, data = local_run
-    before = _cell_results(out)
+    before, table = _cell_results(out), (out / "results.csv").read_bytes()
+    monkeypatch.setattr(backends, "_executor", _no_workers)  # no unit is left to run
     reproduce(out, smoke(data), "smoke")
     assert _cell_results(out) == before
+    assert (out / "results.csv").read_bytes() == table
 
 
 @pytest.mark.sim

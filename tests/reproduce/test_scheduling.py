@@ -60,3 +60,28 @@ def test_a_pretraining_weighs_as_much_as_many_cells_and_a_done_unit_nothing(tmp_
     (tmp_path / done[1].key / "eval.json").touch()  # an evaluated cell
     again = {u.key: u.work for u in grid(build_config("quick"), "data", str(tmp_path))}
     assert [again[u.key] for u in done] == [0.0, 0.0] and sum(again.values()) > 0
+
+
+def test_done_units_are_read_here_and_workers_start_only_for_the_units_left(monkeypatch):
+    from demoformer import backends
+
+    started, seen = [], []
+    real = backends._executor
+
+    def executor(backend, workers, *rest):
+        started.append(workers)
+        return real(backend, workers, *rest)
+
+    def on_result(unit, result):
+        seen.append((unit.key, result))
+
+    monkeypatch.setattr(backends, "_executor", executor)
+    done = [
+        Unit("pretrain", time.sleep, (9.0,), done=lambda: "folder"),
+        Unit("cell0", time.sleep, (9.0,), after="pretrain", done=lambda: {"row": 0}),
+    ]  # a worker running them would sleep 9 s: they are read here instead
+    assert run_units(done, "local", 4, on_result=on_result) == dict(seen)
+    assert seen == [("pretrain", "folder"), ("cell0", {"row": 0})] and started == []
+    left = Unit("cell1", abs, (-1,), after="pretrain")
+    assert run_units([*done, left], "local", 4) == {**dict(seen), "cell1": 1}
+    assert started == [1]  # one worker for the one unit left, not four

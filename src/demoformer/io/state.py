@@ -102,8 +102,19 @@ def load_state(run_dir: Path) -> TrainingState | None:
     if not path.exists():
         return None
     tensors = load_tensors(path)
+    return TrainingState(tensors, _info(path))
+
+
+def saved_info(run_dir: Path) -> dict | None:
+    """The info of ``run_dir``'s saved training state (its step, whether it finished), read
+    without its tensors; None if it has none."""
+    path = Path(run_dir) / STATE_FILE
+    return _info(path) if path.exists() else None
+
+
+def _info(path: Path) -> dict:
+    """The info in the metadata of the state file ``path``."""
     try:
-        info = json.loads(read_tensor_metadata(path)["info"])
+        return json.loads(read_tensor_metadata(path)["info"])
     except (KeyError, json.JSONDecodeError) as err:
         raise UserError(f"{path}: training state without readable info ({err})") from None
-    return TrainingState(tensors, info)

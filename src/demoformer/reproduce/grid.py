@@ -9,6 +9,7 @@ reproduction resumes where it stopped.
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -21,6 +22,7 @@ from demoformer.envs.catalog import Setting
 from demoformer.evaluation.evaluate import RESULT_FILE, evaluate
 from demoformer.evaluation.validation import success_validator
 from demoformer.io.atomic import read_json
+from demoformer.io.state import saved_info
 from demoformer.policies.checkpoint import MODEL_FILE
 from demoformer.reproduce.cells import Cell
 from demoformer.reproduce.profiles import plan
@@ -86,23 +88,35 @@ def run_cell(config: Config, data: str, out: str, cell: Cell) -> dict:
         if not (run / MODEL_FILE).exists():
             finetune(unit)
         evaluate(run, cell.task, unit.eval, out=run, device=unit.runtime.device)
+    return cell_row(run, cell)
+
+
+def cell_row(run: Path, cell: Cell) -> dict:
+    """The result row of ``cell``, evaluated in its run folder ``run``."""
     return cell.row(read_json(run / RESULT_FILE))
 
 
 def pretrain_unit(key: str, config: Config, data: str, out: str, p: Setting, method: str,
                   arch: str, seed: int) -> Unit:  # fmt: skip
-    """The unit of one pre-training, weighted by its expected work (none once it is done)."""
-    done = (pretrain_dir(Path(out), p.name, method, arch, seed) / MODEL_FILE).exists()
-    work = 0.0 if done else pretrain_work(config, arch, len(p.validation))
-    return Unit(key, run_pretrain, (config, data, out, p, method, arch, seed), work=work)
+    """The unit of one pre-training, weighted by its expected work (none once its model is
+    saved); once it has finished (what ``train`` skips), done: its result is its folder, and no
+    worker runs it."""
+    run = pretrain_dir(Path(out), p.name, method, arch, seed)
+    work = 0.0 if (run / MODEL_FILE).exists() else pretrain_work(config, arch, len(p.validation))
+    info = saved_info(run)
+    done = partial(str, run) if info and info.get("finished") else None
+    return Unit(key, run_pretrain, (config, data, out, p, method, arch, seed), work=work, done=done)
 
 
 def cell_unit(key: str, config: Config, data: str, out: str, cell: Cell, after: str | None) -> Unit:
-    """The unit of one cell, after its pre-training, weighted by its expected work (none once
-    it is done)."""
-    done = (cell.folder(out) / RESULT_FILE).exists()
-    work = 0.0 if done else cell_work(config, fine_tuned=cell.init != "multitask-noft")
-    return Unit(key, run_cell, (config, data, out, cell), after, work=work)
+    """The unit of one cell, after its pre-training, weighted by its expected work; once it
+    has its result, done: its row is read here, and no worker runs it."""
+    run = cell.folder(out)
+    if (run / RESULT_FILE).exists():
+        work, done = 0.0, partial(cell_row, run, cell)
+    else:
+        work, done = cell_work(config, fine_tuned=cell.init != "multitask-noft"), None
+    return Unit(key, run_cell, (config, data, out, cell), after, work=work, done=done)
 
 
 def grid(config: Config, data: str, out: str) -> list[Unit]:
