@@ -1,12 +1,16 @@
-"""What a run records and runs on: the package versions (provenance) and the torch device."""
+"""What a run records and runs on: the package versions (provenance) and the torch device.
+Torch is imported only to resolve a device, so that what records provenance (the data store,
+the study scripts) does not pay for importing it."""
 
 from __future__ import annotations
 
 from importlib import metadata
-
-import torch
+from typing import TYPE_CHECKING
 
 from demoformer.errors import UserError
+
+if TYPE_CHECKING:
+    import torch
 
 PROVENANCE_PACKAGES = ("demoformer", "metaworld", "mujoco", "torch", "numpy", "h5py")
 
@@ -24,6 +28,8 @@ def package_versions() -> dict[str, str | None]:
 
 def resolve_device(name: str) -> torch.device:
     """``auto`` is CUDA when available, else the CPU; an unavailable CUDA is a clear error."""
+    import torch
+
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
     if name.startswith("cuda") and not torch.cuda.is_available():
