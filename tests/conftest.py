@@ -6,6 +6,9 @@ MuJoCo (or uses a simulated dataset) must carry ``@pytest.mark.sim``, so that
 from __future__ import annotations
 
 import os
+import runpy
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
@@ -80,3 +83,24 @@ def small_data(tmp_path_factory):
             collect(SMALL_TASKS, out, num_demos=6, workers=2, progress_bar=False)
             done.touch()
     return out
+
+
+@pytest.fixture
+def run_as_script(capsys, monkeypatch) -> Callable[..., tuple[int, str, str]]:
+    """``run(script, *args)`` runs a script file as ``python script args...`` does (as
+    ``__main__``, with that ``sys.argv``) but in this process, sparing an interpreter's start and
+    imports; returns its exit status, stdout and stderr. A test of what a failing script's
+    process prints runs it in a process of its own."""
+
+    def run(script: Path, *args: str) -> tuple[int, str, str]:
+        monkeypatch.setattr(sys, "argv", [str(script), *args])
+        capsys.readouterr()
+        try:
+            runpy.run_path(str(script), run_name="__main__")
+            code = 0
+        except SystemExit as end:
+            code = end.code if isinstance(end.code, int) else int(end.code is not None)
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return run

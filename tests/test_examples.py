@@ -1,6 +1,7 @@
-"""The user examples of ``examples/``, each run as a user runs it, at toy size: import a
-dataset (npz and HDF5 through ``demoformer import``), then adapt a policy to its
-demonstrations and act for one episode. ``examples/own_demos.py`` is run by
+"""The user examples of ``examples/``, each run as a user runs it (``python SCRIPT``; in this
+process, ``run_as_script``, but for the failing run, whose own process's stderr is checked), at
+toy size: import a dataset (npz and HDF5 through ``demoformer import``), then adapt a policy to
+its demonstrations and act for one episode. ``examples/own_demos.py`` is run by
 ``tests/training/test_fewshot.py``."""
 
 import os
@@ -24,11 +25,11 @@ def _run(script: str, *args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.sim
-def test_import_then_adapt_and_act(tmp_path):
-    done = _run("import_dataset.py", "--out", str(tmp_path), "--episodes", "2",
-                "--max-steps", "20", "--task", "reach-v3")  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.count("imported 1 demonstrations") == 2
+def test_import_then_adapt_and_act(tmp_path, run_as_script):
+    args = ["--out", str(tmp_path), "--episodes", "2", "--max-steps", "20", "--task", "reach-v3"]
+    code, out, err = run_as_script(EXAMPLES / "import_dataset.py", *args)
+    assert code == 0, err
+    assert out.count("imported 1 demonstrations") == 2
     demos, attrs = read_task_file(task_file(tmp_path / "data", "reach-v3"))
     assert [d.seed for d in demos] == [0, 1] and attrs["expert_kind"] == "imported"
 
@@ -39,11 +40,12 @@ def test_import_then_adapt_and_act(tmp_path):
     policy.adapt(demos, steps=1, task="reach-v3")
     policy.save(run)
     data = str(tmp_path / "data")
-    done = _run("adapt_and_act.py", "--run", str(run), "--data", data, "--task", "reach-v3",
-                "--k", "2", "--steps", "2", "--max-steps", "10")  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    assert "adapted to 2 demonstrations" in done.stdout and "reach-v3: success" in done.stdout
+    args = ["--run", str(run), "--data", data, "--task", "reach-v3"]
+    code, out, err = run_as_script(EXAMPLES / "adapt_and_act.py", *args, "--k", "2", "--steps",
+                                   "2", "--max-steps", "10")  # fmt: skip
+    assert code == 0, err
+    assert "adapted to 2 demonstrations" in out and "reach-v3: success" in out
 
-    done = _run("adapt_and_act.py", "--run", str(run), "--data", data, "--task", "reach-v3")
+    done = _run("adapt_and_act.py", *args)
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
     assert "holds 2 demonstrations of reach-v3, not 5" in done.stderr

@@ -110,19 +110,19 @@ def test_merge_refuses_runs_that_cannot_be_one_report(tmp_path, capsys) -> None:
     assert "holds a reproduction, not a merge" in capsys.readouterr().err
 
 
-def test_compare_runs_pairs_each_arm_over_the_episodes_both_ran(tmp_path) -> None:
+def test_compare_runs_pairs_each_arm_over_the_episodes_both_ran(tmp_path, run_as_script) -> None:
     a = _run(tmp_path / "a", "push-to-pick-place", 2, won={"reptile": 10})
     b = _run(tmp_path / "b", "push-to-pick-place", 2, won={"reptile": 20}, steps=8000)
     script = Path(__file__).parents[2] / "studies" / "compare_runs.py"
-    argv = [sys.executable, str(script), str(a), str(b), "--json", str(tmp_path / "c.json")]
-    done = subprocess.run(argv, capture_output=True, text=True, check=True)
+    code, out, err = run_as_script(script, str(a), str(b), "--json", str(tmp_path / "c.json"))
+    assert code == 0, err
     line = "| push-to-pick-place | Reptile Transformer | 5 | 50.0 ± 0.0 | 100.0 ± 0.0 | +50.0 ["
-    assert line in done.stdout
+    assert line in out
     rows = {r["init"]: r for r in json.loads((tmp_path / "c.json").read_text())["rows"]}
     untouched = rows["multitask"]  # the same episodes won in both: exactly +0.0
     assert [untouched[k] for k in ("mean", "low", "high", "n")] == [0.0, 0.0, 0.0, 20]
     assert rows["reptile"]["n"] == 20 and rows["reptile"]["low"] > 0
-    assert json.loads(done.stdout.splitlines()[-1]) == {"cells": 2, "ahead": 1, "behind": 0}
+    assert json.loads(out.splitlines()[-1]) == {"cells": 2, "ahead": 1, "behind": 0}
     bad = subprocess.run([sys.executable, str(script), str(a), str(tmp_path / "none")],
                          capture_output=True, text=True)  # fmt: skip
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "results.csv" in bad.stderr

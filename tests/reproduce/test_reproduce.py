@@ -212,11 +212,14 @@ def test_action_noise_collects_and_pretrains_the_train_tasks_from_their_own_fold
 
 
 @pytest.mark.sim
-def test_proxy_study_reads_every_pretrained_run_of_a_reproduction(local_run, tmp_path):
+def test_proxy_study_reads_every_pretrained_run_of_a_reproduction(
+    local_run, tmp_path, run_as_script
+):
     out, _ = local_run
     script = Path(__file__).parents[2] / "studies" / "proxy.py"
     args = [str(out), str(tmp_path / "proxy"), "--k", "2", "--episodes", "2", "--workers", "1"]
-    subprocess.run([sys.executable, str(script), *args], check=True, capture_output=True)
+    code, _, err = run_as_script(script, *args)
+    assert code == 0, err
     report = json.loads((tmp_path / "proxy" / "proxy.json").read_text())
     runs = {(r["setting"], r["run"]): r for r in report["runs"]}
     pretrained = sorted(out.glob("pretrain/*/*/seed*/model.safetensors"))

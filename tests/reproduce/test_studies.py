@@ -48,10 +48,8 @@ def test_spearman_interval_holds_rho_and_narrows_with_more_runs():
     assert all(math.isnan(v) for v in spearman_interval(0.5, 3) + spearman_interval(math.nan, 9))
 
 
-def test_lever_table_pairs_a_lever_with_the_base_episode_by_episode(tmp_path):
+def test_lever_table_pairs_a_lever_with_the_base_episode_by_episode(tmp_path, run_as_script):
     import json
-    import subprocess
-    import sys
     from pathlib import Path
 
     def study(name: str, wins: dict[str, int]) -> Path:
@@ -65,8 +63,8 @@ def test_lever_table_pairs_a_lever_with_the_base_episode_by_episode(tmp_path):
     base, lever = study("base", {"a-v3": 5, "b-v3": 10}), study("lever", {"a-v3": 20, "b-v3": 10})
     script = Path(__file__).parents[2] / "studies" / "lever_table.py"
     out = tmp_path / "levers.json"
-    subprocess.run([sys.executable, str(script), str(base), str(lever), "--json", str(out)],
-                   check=True, capture_output=True)  # fmt: skip
+    code, _, err = run_as_script(script, str(base), str(lever), "--json", str(out))
+    assert code == 0, err
     rows = {r["task"]: r for r in json.loads(out.read_text())["levers"]["lever"]}
     assert rows["a-v3"]["difference"]["mean"] == 0.75 and rows["a-v3"]["verdict"] == "A > B"
     assert rows["b-v3"]["difference"]["mean"] == 0.0 and rows["pooled"]["difference"]["n"] == 40

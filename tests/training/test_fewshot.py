@@ -4,9 +4,6 @@ the command line: import, fine-tune, evaluate; and the runnable example."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -87,14 +84,12 @@ def test_fewshot_policy_adapts_saves_and_acts(cli_run, own_npz, tmp_path):
     assert agent.eval_action(np.stack([obs, obs])).shape == (2, 4)
 
 
-def test_example_runs(tmp_path):
+def test_example_runs(tmp_path, run_as_script):
     script = Path(__file__).parents[2] / "examples" / "own_demos.py"
     args = ["--out", str(tmp_path), "--demos", "2", "--steps", "3", "--episodes", "2",
             "--max-steps", "10", "--task", "reach-v3"]  # fmt: skip
-    env = os.environ | {"OMP_NUM_THREADS": "1"}
-    done = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True,
-                          env=env, timeout=300)  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    assert "success" in done.stdout and (tmp_path / "ft-python" / "model.safetensors").exists()
+    code, out, err = run_as_script(script, *args)
+    assert code == 0, err
+    assert "success" in out and (tmp_path / "ft-python" / "model.safetensors").exists()
     assert main(["import", str(tmp_path / "my_demos.npz"), "--task", "reach-v3", "--out",
                  str(tmp_path / "data")]) == 0  # fmt: skip
