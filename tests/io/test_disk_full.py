@@ -18,7 +18,7 @@ import pytest
 from matplotlib.image import imread
 
 from demoformer.cli import main
-from demoformer.data.store import read_task_file
+from demoformer.data.store import Demo, read_task_file, task_file, write_task_file
 from demoformer.io import atomic
 from demoformer.io.tensors import load_tensors
 
@@ -94,12 +94,29 @@ def _check_complete(out) -> None:
             path.read_text()
 
 
+SHORT_DEMO = 8
+"""Steps kept of the evaluated run's demonstrations: its video replays one (each frame is a
+software rendering), and a short one writes the same files."""
+
+
+def _short_demos(small_data, out):
+    """A dataset of reach's first two demonstrations cut to their first ``SHORT_DEMO`` steps."""
+    demos, _ = read_task_file(task_file(small_data, "reach-v3"))
+    cut = [Demo(d.obs[:SHORT_DEMO], d.actions[:SHORT_DEMO], d.rewards[:SHORT_DEMO], d.seed,
+                d.task) for d in demos[:2]]  # fmt: skip
+    out.mkdir()
+    write_task_file(task_file(out, "reach-v3"), "reach-v3", cut, {})
+    return out
+
+
 @pytest.fixture(scope="module")
 def inputs(small_data, tmp_path_factory):
-    """A fine-tuned run to evaluate and a results table to report on, on the ordinary disk."""
+    """A fine-tuned run to evaluate (on short demonstrations) and a results table to report on,
+    on the ordinary disk."""
     tmp = tmp_path_factory.mktemp("inputs")
     run = tmp / "run"
-    assert main(_argv("finetune", run, {"data": small_data, "run": None})) == 0
+    short = _short_demos(small_data, tmp / "short")
+    assert main(_argv("finetune", run, {"data": short, "run": None})) == 0
     results = tmp / "results.csv"
     with results.open("w", newline="") as f:
         writer = csv.writer(f)
