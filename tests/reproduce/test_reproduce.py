@@ -161,7 +161,7 @@ def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path):
     proc.wait()
     finished = _cell_results(killed)
     assert finished, "the reproduction was killed before any cell finished"
-    reproduce(killed, few_arms(data), "smoke")
+    reproduce(killed, few_arms(data, workers=1), "smoke")  # one worker: the same results
     after = _cell_results(killed)
     assert all(after[p] == t for p, t in finished.items())  # finished cells were not redone
     assert _rows(killed) == _rows_of_arms(out)
