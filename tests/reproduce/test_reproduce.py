@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from demoformer import backends
 from demoformer.cli import main
 from demoformer.errors import UserError
 from demoformer.reproduce import run as run_module
@@ -89,12 +90,18 @@ def test_smoke_writes_results_and_report(local_run):
     assert "Where episodes end" in report
 
 
+def _no_workers(*args):
+    raise AssertionError("a finished reproduction's re-run started workers")
+
+
 @pytest.mark.sim
-def test_rerun_skips_finished_cells(local_run):
+def test_rerun_skips_finished_cells(local_run, monkeypatch):
     out, data = local_run
-    before = _cell_results(out)
+    before, table = _cell_results(out), (out / "results.csv").read_bytes()
+    monkeypatch.setattr(backends, "_executor", _no_workers)  # no unit is left to run
     reproduce(out, smoke(data), "smoke")
     assert _cell_results(out) == before
+    assert (out / "results.csv").read_bytes() == table
 
 
 @pytest.mark.sim
@@ -154,7 +161,7 @@ def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path):
     proc.wait()
     finished = _cell_results(killed)
     assert finished, "the reproduction was killed before any cell finished"
-    reproduce(killed, few_arms(data), "smoke")
+    reproduce(killed, few_arms(data, workers=1), "smoke")  # one worker: the same results
     after = _cell_results(killed)
     assert all(after[p] == t for p, t in finished.items())  # finished cells were not redone
     assert _rows(killed) == _rows_of_arms(out)
@@ -205,11 +212,14 @@ def test_action_noise_collects_and_pretrains_the_train_tasks_from_their_own_fold
 
 
 @pytest.mark.sim
-def test_proxy_study_reads_every_pretrained_run_of_a_reproduction(local_run, tmp_path):
+def test_proxy_study_reads_every_pretrained_run_of_a_reproduction(
+    local_run, tmp_path, run_as_script
+):
     out, _ = local_run
     script = Path(__file__).parents[2] / "studies" / "proxy.py"
     args = [str(out), str(tmp_path / "proxy"), "--k", "2", "--episodes", "2", "--workers", "1"]
-    subprocess.run([sys.executable, str(script), *args], check=True, capture_output=True)
+    code, _, err = run_as_script(script, *args)
+    assert code == 0, err
     report = json.loads((tmp_path / "proxy" / "proxy.json").read_text())
     runs = {(r["setting"], r["run"]): r for r in report["runs"]}
     pretrained = sorted(out.glob("pretrain/*/*/seed*/model.safetensors"))
