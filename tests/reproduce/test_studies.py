@@ -69,19 +69,17 @@ def test_lever_table_pairs_a_lever_with_the_base_episode_by_episode(tmp_path, ru
     rows = {r["task"]: r for r in json.loads(out.read_text())["levers"]["lever"]}
     assert rows["a-v3"]["difference"]["mean"] == 0.75 and rows["a-v3"]["verdict"] == "A > B"
     assert rows["b-v3"]["difference"]["mean"] == 0.0 and rows["pooled"]["difference"]["n"] == 40
-    assert (
-        rows["pooled"]["per_seed"] == {"0": 0.375} and rows["pooled"]["across_seeds"]["seeds"] == 1
-    )
+    pooled = rows["pooled"]
+    assert pooled["per_seed"] == {"0": 0.375} and pooled["across_seeds"]["seeds"] == 1
     base1, lever1 = study("base1", {"a-v3": 5}, seed=1), study("lever1", {"a-v3": 10}, seed=1)
     joined = [f"{base}+{base1}", f"{lever}+{lever1}"]
-    subprocess.run([sys.executable, str(script), *joined, "--json", str(out)], check=True,
-                   capture_output=True)  # fmt: skip
+    code, _, err = run_as_script(script, *joined, "--json", str(out))
+    assert code == 0, err
     pooled = json.loads(out.read_text())["levers"]["lever+lever1"][-1]
     assert pooled["per_seed"] == {"0": 0.375, "1": 0.25} and pooled["difference"]["n"] == 60
     assert pooled["across_seeds"]["mean"] == 0.3125 and pooled["across_seeds"]["seeds"] == 2
-    again = subprocess.run([sys.executable, str(script), f"{base}+{base}", str(lever), "--json",
-                            str(out)], capture_output=True, text=True)  # fmt: skip
-    assert again.returncode == 2 and "repeats seeds" in again.stderr
+    code, _, err = run_as_script(script, f"{base}+{base}", str(lever), "--json", str(out))
+    assert code == 2 and "repeats seeds" in err
 
 
 def test_across_seeds_is_a_student_t_interval_over_the_seeds():
