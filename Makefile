@@ -17,11 +17,12 @@ export PYOPENGL_PLATFORM ?= osmesa
 run: $(STAMP)
 	$(BIN)/demoformer reproduce --profile $(PROFILE) --out $(OUT)
 
-# pytest-xdist: one test process a core; each test file stays in one process (its module
-# fixtures are built once), and the session's small dataset is collected once for all of them.
-# test-fast stays serial: its tests are short, and starting the processes cost more than it
-# saved (docs/development.md).
-XDIST := -n auto --dist loadfile
+# pytest-xdist: one test process a core; an idle process takes tests from a busy one
+# (worksteal), which balanced the suite better than keeping each file in one process, at the
+# same CPU time; the session's small dataset is collected once for all of them. test-fast stays
+# serial: its tests are short, and starting the processes cost more than it saved
+# (docs/development.md).
+XDIST := -n auto --dist worksteal
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(XDIST) tests
