@@ -112,7 +112,7 @@ class ReptileConfig(Section):
 @dataclass
 class ValidationConfig(Section):
     """Early stopping: each validation task is fine-tuned as at test time (the ``adapt`` spec:
-    method, learning rate, batch size, clipping; no observation noise) for ``steps`` steps, then
+    method, learning rate, batch size, clipping; no augmentation) for ``steps`` steps, then
     measured; its episodes run as evaluation's do (the ``eval`` section's step limit and choice
     of conditioning demonstration)."""
 

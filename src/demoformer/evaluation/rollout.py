@@ -118,9 +118,8 @@ def rollout(
                 policy.select([j * rows + r for j in keep for r in range(rows)])
     if stats is not None:
         add_stats(stats, timing)
-    records = []
+    records, one = [], demo_select in ("seed", "nearest")  # one demonstration per episode
     for i, (s, c) in enumerate(zip(seeds, chosen, strict=True)):
-        one = demo_select in ("seed", "nearest")
         record = {"seed": int(s), "demo_seed": int(demos[c].seed) if one else None,
                   "success": bool(success[i]), "return": float(returns[i]),
                   "length": int(lengths[i])}  # fmt: skip

@@ -31,10 +31,10 @@ class Augmentation:
     @classmethod
     def of(cls, section) -> Augmentation:
         """The augmentation a ``pretrain`` section or a fine-tuning spec asks for."""
-        return cls(section.translate, section.obs_noise, section.demo_dropout)
+        return cls(**{f.name: getattr(section, f.name) for f in dataclasses.fields(cls)})
 
     def __bool__(self) -> bool:
-        return bool(self.translate or self.obs_noise or self.demo_dropout)
+        return any(dataclasses.astuple(self))
 
 
 AUGMENTATIONS = tuple(f.name for f in dataclasses.fields(Augmentation))

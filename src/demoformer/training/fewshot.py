@@ -31,6 +31,7 @@ from demoformer.io.runs import RunLogger, write_config
 from demoformer.policies import DemoConditionedPolicy, build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, load_policy, save_policy
 from demoformer.training.adapt import adapt
+from demoformer.training.augment import AUGMENTATIONS
 from demoformer.training.loo import choose_steps
 
 DEMOS_FILE = "demonstrations.hdf5"
@@ -139,7 +140,7 @@ class FewShotPolicy:
             "pretrained_method": method,
             "final_loss": self.losses[-1] if self.losses else None,
         }  # fmt: skip
-        for name in ("obs_noise", "translate", "demo_dropout"):
+        for name in AUGMENTATIONS:
             if getattr(config, name):
                 self.metadata[name] = getattr(config, name)
         if config.condition != "one":
