@@ -29,6 +29,8 @@ class Unit:
     after: str | None = None
     work: float = 1.0
     """Its expected work (seconds of one core): its weight in the progress bar."""
+    kind: str = ""
+    """Units of one kind share one correction of their expected work (``WorkMeter``)."""
     done: Callable[[], Any] | None = None
     """For a unit whose work is already done: reads its result in this process, so that no
     worker starts for it (a finished reproduction's re-run starts none)."""
@@ -84,7 +86,41 @@ class _Ray:
 
 
 BAR = "{desc}: {percentage:3.0f}%|{bar}| [{elapsed}<{remaining}, {postfix}]"
-"""The progress bar counts expected work, shown as a percentage, its time left and the units."""
+"""The progress bar counts work in worker-seconds, shown as a percentage, its time left and the
+units."""
+
+
+class WorkMeter:
+    """The progress bar's count: the worker-seconds the finished units took, out of those plus
+    what the units left are expected to take. A unit's expected ``work`` is scaled by the ratio
+    of actual to expected seconds of the finished units of its kind (of all finished units while
+    its kind has none), so the estimate corrects itself on any machine and under any load; the
+    time left is then the worker-seconds left over the rate at which the workers got through
+    worker-seconds so far."""
+
+    def __init__(self, units: list[Unit]):
+        self.left = {u.key: u for u in units}
+        self.taken: dict[str, list[float]] = {}  # kind -> [actual seconds, expected seconds]
+        self.done_s = 0.0
+
+    def finish(self, unit: Unit, seconds: float) -> None:
+        """Count ``unit`` as done after ``seconds`` in its worker (0 for one read here)."""
+        del self.left[unit.key]
+        self.done_s += seconds
+        if seconds > 0 and unit.work > 0:
+            actual, expected = self.taken.setdefault(unit.kind, [0.0, 0.0])
+            self.taken[unit.kind] = [actual + seconds, expected + unit.work]
+
+    def ratio(self, kind: str) -> float:
+        """Actual over expected seconds for units of ``kind``: its own finished units', else all
+        finished units', else 1."""
+        pairs = [self.taken[kind]] if kind in self.taken else list(self.taken.values())
+        actual, expected = (sum(pair[i] for pair in pairs) for i in (0, 1))
+        return actual / expected if expected > 0 else 1.0
+
+    def total_s(self) -> float:
+        """The worker-seconds of the whole run: those taken, and the expected rest, corrected."""
+        return self.done_s + sum(u.work * self.ratio(u.kind) for u in self.left.values())
 
 
 def _call(fn: Callable[..., Any], args: tuple) -> tuple[Any, float, float]:
@@ -99,6 +135,11 @@ def priority(units: list[Unit]) -> dict[str, tuple[int, int]]:
     short units fill the cores at the end; otherwise the grid's order."""
     waiting_on = Counter(u.after for u in units if u.after)
     return {u.key: (-waiting_on[u.key], i) for i, u in enumerate(units)}
+
+
+def _tenths(seconds: float) -> int:
+    """Worker-seconds as the bar's integer count (tenths of a second), at least 1."""
+    return max(round(seconds * 10), 1)
 
 
 def busy_fraction(spans: dict[str, tuple[float, float]], workers: int, wall_s: float) -> float:
@@ -120,12 +161,15 @@ def run_units(
     desc: str = "reproduce",
     retries: int = 3,
     spans: dict[str, tuple[float, float]] | None = None,
+    progress: list[tuple[float, float, float]] | None = None,
 ) -> dict[str, Any]:
     """Run every unit as soon as the unit it waits for is done; returns results by key. On Ray,
     a unit whose worker died is retried up to ``retries`` times, so a unit must give the same
     result when it is run again over what a killed attempt left (every unit resumes or redoes
     its own run folder). Local units start in ``priority`` order as cores free up; each unit's
-    wall-clock (start, end) in its worker goes into ``spans`` when given. Units already ``done``
+    wall-clock (start, end) in its worker goes into ``spans`` when given, and after each unit
+    that ran, the bar's (elapsed seconds, fraction done, estimated total seconds) into
+    ``progress``: how far its estimate was from the time the run took. Units already ``done``
     are read here first; the workers (no more local ones than units to run) start only if any
     unit is left to run."""
     if backend not in BACKENDS:
@@ -138,15 +182,21 @@ def run_units(
     executor = None
     running: dict[Any, Unit] = {}
     spans = {} if spans is None else spans
-    weight = {u.key: round(u.work * 10) for u in units}  # tenths of a second: exact sums
+    meter, started = WorkMeter(units), time.monotonic()
     bar = tqdm(
-        total=sum(weight.values()), desc=f"{desc} ({backend})", bar_format=BAR, smoothing=0
+        total=_tenths(meter.total_s()), desc=f"{desc} ({backend})", bar_format=BAR, smoothing=0
     )  # time left from the average rate: units differ too much for a recent one
 
-    def finish(unit: Unit, result: Any) -> None:
+    def finish(unit: Unit, result: Any, seconds: float = 0.0) -> None:
         results[unit.key] = result
-        bar.update(weight[unit.key])
-        bar.set_postfix_str(f"{len(results)}/{len(units)} units", refresh=False)
+        meter.finish(unit, seconds)
+        bar.total = _tenths(meter.total_s())
+        bar.update(round(meter.done_s * 10) - bar.n)
+        bar.set_postfix_str(f"{len(results)}/{len(units)} units")
+        if seconds > 0 and progress is not None:
+            elapsed = time.monotonic() - started
+            fraction = meter.done_s / meter.total_s()
+            progress.append((elapsed, fraction, elapsed / fraction))
         if on_result:
             on_result(unit, result)
 
@@ -169,7 +219,7 @@ def run_units(
                 unit = running.pop(handle)
                 result, *span = executor.result(handle)
                 spans[unit.key] = tuple(span)
-                finish(unit, result)
+                finish(unit, result, span[1] - span[0])
     finally:
         bar.close()
         if executor is not None:

@@ -85,6 +85,9 @@ def test_smoke_writes_results_and_report(local_run):
         assert r["episodes"] == "2" and r["task"] == "pick-place-v3"
     for name in ("REPORT.md", "figure1.png", "figure2.png", "reproduce.json"):
         assert (out / name).stat().st_size > 0
+    progress = json.loads((out / "reproduce.json").read_text())["progress"]
+    assert len(progress) == len(cells) + 3  # each unit that ran: the cells, three pre-trainings
+    assert progress[-1][1] == 1.0 and progress[-1][2] == progress[-1][0]
     report = (out / "REPORT.md").read_text()
     assert "demoformer" in report and "Paired differences" in report
     assert "Where episodes end" in report

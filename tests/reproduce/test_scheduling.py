@@ -25,21 +25,47 @@ def test_waited_for_units_start_first_and_spans_are_recorded():
     assert 0.3 < busy_fraction(spans, 2, wall) <= 1.0
 
 
-def test_the_progress_bar_counts_expected_work_not_units(monkeypatch):
+def test_the_work_meter_corrects_each_kinds_expected_work_by_its_finished_units():
+    from demoformer.backends import WorkMeter
+
+    # the priors say a pre-training is 10x a cell; on this machine it takes 40x
+    pretrain = [Unit(f"p{i}", print, (), work=10.0, kind="pretrain") for i in range(2)]
+    cells = [Unit(f"c{i}", print, (), work=1.0, kind="cell") for i in range(8)]
+    meter = WorkMeter([*pretrain, *cells])
+    assert meter.total_s() == 28.0  # nothing finished: the priors as they are
+    meter.finish(cells[0], 2.0)  # a cell took 2 s: every expectation doubles
+    assert meter.ratio("pretrain") == meter.ratio("cell") == 2.0
+    assert meter.total_s() == 2.0 + 2 * 20.0 + 7 * 2.0
+    meter.finish(pretrain[0], 80.0)  # the pre-trainings now by their own kind
+    assert (meter.ratio("pretrain"), meter.ratio("cell")) == (8.0, 2.0)
+    assert meter.total_s() == 82.0 + 80.0 + 7 * 2.0  # the true total: 2 x 80 s and 8 x 2 s
+    meter.finish(cells[1], 0.0)  # read from its folder: it tells nothing of the machine
+    assert meter.ratio("cell") == 2.0 and meter.total_s() == 82.0 + 80.0 + 6 * 2.0
+
+
+def test_the_progress_bar_counts_worker_seconds_and_records_its_estimates(monkeypatch):
     from demoformer import backends
 
     seen = []
 
     class Bar(backends.tqdm):
         def update(self, n=1):
-            seen.append((n, self.total))
+            seen.append((self.n + n, self.total))
             return super().update(n)
 
     monkeypatch.setattr(backends, "tqdm", Bar)
-    units = [Unit("pretrain", time.sleep, (0.0,), work=90.0),
-             Unit("cell", time.sleep, (0.0,), after="pretrain", work=10.0)]  # fmt: skip
-    run_units(units, "local", 1)
-    assert seen == [(900, 1000), (100, 1000)]  # 90% done once the long unit is
+    units = [Unit("pretrain", time.sleep, (0.2,), work=1.0, kind="pretrain"),
+             Unit("cell", time.sleep, (0.05,), after="pretrain", work=1.0, kind="cell"),
+             Unit("read", time.sleep, (9.0,), work=0.0, done=lambda: None)]  # fmt: skip
+    progress: list[tuple[float, float, float]] = []
+    spans: dict[str, tuple[float, float]] = {}
+    run_units(units, "local", 1, spans=spans, progress=progress)
+    taken = sum(end - start for start, end in spans.values())
+    assert seen[0] == (0, 20)  # the unit read here took nothing and adds nothing
+    assert abs(seen[1][0] / 10 - (spans["pretrain"][1] - spans["pretrain"][0])) <= 0.1
+    assert seen[-1][0] == seen[-1][1] == round(taken * 10)  # all done: count equals total
+    assert len(progress) == 2 and progress[-1][1] == 1.0  # one point per unit that ran
+    assert progress[-1][2] == progress[-1][0]  # done: the estimated total is the elapsed time
 
 
 def test_a_pretraining_weighs_as_much_as_many_cells_and_a_done_unit_nothing(tmp_path):

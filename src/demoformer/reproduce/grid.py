@@ -105,7 +105,8 @@ def pretrain_unit(key: str, config: Config, data: str, out: str, p: Setting, met
     work = 0.0 if (run / MODEL_FILE).exists() else pretrain_work(config, arch, len(p.validation))
     info = saved_info(run)
     done = partial(str, run) if info and info.get("finished") else None
-    return Unit(key, run_pretrain, (config, data, out, p, method, arch, seed), work=work, done=done)
+    return Unit(key, run_pretrain, (config, data, out, p, method, arch, seed), work=work,
+                done=done, kind=f"pretrain:{arch}")  # fmt: skip
 
 
 def cell_unit(key: str, config: Config, data: str, out: str, cell: Cell, after: str | None) -> Unit:
@@ -116,7 +117,7 @@ def cell_unit(key: str, config: Config, data: str, out: str, cell: Cell, after: 
         work, done = 0.0, partial(cell_row, run, cell)
     else:
         work, done = cell_work(config, fine_tuned=cell.init != "multitask-noft"), None
-    return Unit(key, run_cell, (config, data, out, cell), after, work=work, done=done)
+    return Unit(key, run_cell, (config, data, out, cell), after, work=work, done=done, kind="cell")
 
 
 def grid(config: Config, data: str, out: str) -> list[Unit]:

@@ -104,16 +104,18 @@ def _reproduce(out: Path, config: Config, profile_name: str) -> Path:
             write_results(out / RESULTS_FILE, list(rows.values()))
 
     spans: dict[str, tuple[float, float]] = {}
+    progress: list[tuple[float, float, float]] = []
     units_start = time.time()
     try:
         units = grid(config, str(data), str(out))
         run_units(units, parallel.backend, workers, parallel.address or None, on_result=record,
-                  retries=parallel.retries, spans=spans)  # fmt: skip
+                  retries=parallel.retries, spans=spans, progress=progress)  # fmt: skip
     finally:
         info["wall_time_s"] += time.monotonic() - start
         units_wall = time.time() - units_start
         info.update(units_wall_s=units_wall, unit_seconds=sum(e - s for s, e in spans.values()),
-                    core_busy_fraction=busy_fraction(spans, workers, units_wall))  # fmt: skip
+                    core_busy_fraction=busy_fraction(spans, workers, units_wall),
+                    progress=[[round(x, 4) for x in point] for point in progress])  # fmt: skip
         write_json(info_path, info)
     info["finished"] = _now()
     write_json(info_path, info)

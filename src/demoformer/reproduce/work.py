@@ -1,7 +1,7 @@
-"""The expected work of each unit of a reproduction, in seconds of one CPU core: it weights the
-progress bar, so that its estimate of the time left holds while pre-trainings (minutes each)
-and cells (seconds each) run side by side. The constants are this project's measured costs of
-the quick profile's sizes on a CPU core; only their ratios matter to the estimate."""
+"""The expected work of each unit of a reproduction, in seconds of one CPU core: the progress
+bar's prior, before any unit of a kind has finished. The constants are this project's measured
+costs of the quick profile's sizes on a CPU core; the bar then scales each kind's expectation by
+what its finished units took (``backends.WorkMeter``), so only the first minutes rest on them."""
 
 from __future__ import annotations
 
