@@ -111,3 +111,23 @@ def test_done_units_are_read_here_and_workers_start_only_for_the_units_left(monk
     left = Unit("cell1", abs, (-1,), after="pretrain")
     assert run_units([*done, left], "local", 4) == {**dict(seen), "cell1": 1}
     assert started == [1]  # one worker for the one unit left, not four
+
+
+def test_the_progress_study_gives_the_estimate_at_each_tenth_and_the_worst_factor(
+    tmp_path, run_as_script
+):
+    import json
+    from pathlib import Path
+
+    # estimates of the 100 s run: 2x too long at 5%, 1.25x at 20%, right from 50% on
+    points = [[5, 0.05, 200], [20, 0.2, 125], [50, 0.5, 100], [100, 1.0, 100]]
+    (tmp_path / "reproduce.json").write_text(json.dumps({"progress": points}))
+    script = Path(__file__).parents[2] / "studies" / "progress.py"
+    code, out, err = run_as_script(script, str(tmp_path))
+    assert code == 0, err
+    assert "| 20% | 0.3 min | 2.1 min | 1.25 |" in out
+    assert json.loads(out.splitlines()[-1])["worst_factor"] == 1.25  # 5% is before 10%
+    code, out, err = run_as_script(script, str(tmp_path), "--from", "0")
+    assert json.loads(out.splitlines()[-1])["worst_factor"] == 2.0
+    code, _, err = run_as_script(script, str(tmp_path / "none"))
+    assert code == 2 and err.count("\n") == 1 and "reproduce.json: not found" in err
