@@ -191,8 +191,8 @@ def run_units(
         results[unit.key] = result
         meter.finish(unit, seconds)
         bar.total = _tenths(meter.total_s())
-        bar.update(round(meter.done_s * 10) - bar.n)
-        bar.set_postfix_str(f"{len(results)}/{len(units)} units")
+        bar.set_postfix_str(f"{len(results)}/{len(units)} units", refresh=False)
+        bar.update(round(meter.done_s * 10) - bar.n)  # shows the new postfix too
         if seconds > 0 and progress is not None:
             elapsed = time.monotonic() - started
             fraction = meter.done_s / meter.total_s()
