@@ -88,6 +88,20 @@ def test_a_pretraining_weighs_as_much_as_many_cells_and_a_done_unit_nothing(tmp_
     assert [again[u.key] for u in done] == [0.0, 0.0] and sum(again.values()) > 0
 
 
+def test_validating_by_success_weighs_its_episodes_at_evaluations_step_limit(tmp_path):
+    from demoformer.reproduce.grid import grid
+    from demoformer.reproduce.profiles import build_config
+
+    def pretrain_work(**overrides):
+        config = build_config("quick", overrides)
+        return max(u.work for u in grid(config, "data", str(tmp_path)) if u.kind != "cell")
+
+    by_loss = pretrain_work()
+    by_success = pretrain_work(**{"pretrain.validation.criterion": "success"})
+    longer = pretrain_work(**{"pretrain.validation.criterion": "success", "eval.max_steps": 500})
+    assert by_loss < by_success < longer
+
+
 def test_done_units_are_read_here_and_workers_start_only_for_the_units_left(monkeypatch):
     from demoformer import backends
 

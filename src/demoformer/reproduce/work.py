@@ -26,7 +26,7 @@ def episodes_work(episodes: int, max_steps: int, full: bool = False) -> float:
 
 def pretrain_work(config: Config, arch: str, validation_tasks: int) -> float:
     """Seconds of one pre-training unit: its steps, and its validations (fine-tuning, and the
-    episodes of the success criterion)."""
+    episodes of the success criterion, rolled out as evaluation's are)."""
     pretrain, val = config.pretrain, config.pretrain.validation
     scale = ARCH_SCALE.get(arch, 1.0) * pretrain.batch_size / 16
     if arch == "transformer":
@@ -34,7 +34,7 @@ def pretrain_work(config: Config, arch: str, validation_tasks: int) -> float:
     validations = pretrain.steps / pretrain.eval_every
     per_task = val.steps * FINETUNE_STEP_S
     if val.criterion == "success":
-        per_task += episodes_work(val.episodes, val.max_steps)
+        per_task += episodes_work(val.episodes, config.eval.max_steps)
     return pretrain.steps * PRETRAIN_STEP_S * scale + validations * validation_tasks * per_task
 
 
