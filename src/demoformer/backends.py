@@ -91,21 +91,27 @@ units."""
 
 
 class WorkMeter:
-    """The progress bar's count: the worker-seconds the finished units took, out of those plus
-    what the units left are expected to take. A unit's expected ``work`` is scaled by the ratio
-    of actual to expected seconds of the finished units of its kind (of all finished units while
-    its kind has none), so the estimate corrects itself on any machine and under any load; the
-    time left is then the worker-seconds left over the rate at which the workers got through
-    worker-seconds so far."""
+    """The progress bar's count: the worker-seconds the finished and the running units have
+    taken, out of those plus what the units left are expected to take. A unit's expected
+    ``work`` is scaled by the ratio of actual to expected seconds of the finished units of its
+    kind (of all finished units while its kind has none), so the estimate corrects itself on any
+    machine and under any load; the time left is then the worker-seconds left over the rate at
+    which the workers got through worker-seconds so far."""
 
     def __init__(self, units: list[Unit]):
         self.left = {u.key: u for u in units}
         self.taken: dict[str, list[float]] = {}  # kind -> [actual seconds, expected seconds]
         self.done_s = 0.0
+        self.started: dict[str, float] = {}  # running unit -> the time.time() it started
+
+    def start(self, unit: Unit, at: float) -> None:
+        """Count ``unit``'s time in its worker from ``at`` on, until it finishes."""
+        self.started[unit.key] = at
 
     def finish(self, unit: Unit, seconds: float) -> None:
         """Count ``unit`` as done after ``seconds`` in its worker (0 for one read here)."""
         del self.left[unit.key]
+        self.started.pop(unit.key, None)
         self.done_s += seconds
         if seconds > 0 and unit.work > 0:
             actual, expected = self.taken.setdefault(unit.kind, [0.0, 0.0])
@@ -118,9 +124,15 @@ class WorkMeter:
         actual, expected = (sum(pair[i] for pair in pairs) for i in (0, 1))
         return actual / expected if expected > 0 else 1.0
 
-    def total_s(self) -> float:
-        """The worker-seconds of the whole run: those taken, and the expected rest, corrected."""
-        return self.done_s + sum(u.work * self.ratio(u.kind) for u in self.left.values())
+    def counts(self, now: float) -> tuple[float, float]:
+        """(worker-seconds taken, worker-seconds of the whole run) at ``now``: the finished
+        units' and the running units' time so far, and the rest of each unit's corrected
+        expectation (none for a running unit already past it)."""
+        running = {key: max(now - at, 0.0) for key, at in self.started.items()}
+        taken = self.done_s + sum(running.values())
+        rest = sum(max(u.work * self.ratio(u.kind) - running.get(u.key, 0.0), 0.0)
+                   for u in self.left.values())  # fmt: skip
+        return taken, taken + rest
 
 
 def _call(fn: Callable[..., Any], args: tuple) -> tuple[Any, float, float]:
@@ -182,21 +194,25 @@ def run_units(
     executor = None
     running: dict[Any, Unit] = {}
     spans = {} if spans is None else spans
-    meter, started = WorkMeter(units), time.monotonic()
+    meter, started = WorkMeter(units), time.time()
     bar = tqdm(
-        total=_tenths(meter.total_s()), desc=f"{desc} ({backend})", bar_format=BAR, smoothing=0
+        total=_tenths(meter.counts(started)[1]),
+        desc=f"{desc} ({backend})",
+        bar_format=BAR,
+        smoothing=0,
     )  # time left from the average rate: units differ too much for a recent one
 
     def finish(unit: Unit, result: Any, seconds: float = 0.0) -> None:
         results[unit.key] = result
         meter.finish(unit, seconds)
-        bar.total = _tenths(meter.total_s())
+        now = time.time()
+        taken, total = meter.counts(now)
+        bar.total = _tenths(total)
         bar.set_postfix_str(f"{len(results)}/{len(units)} units", refresh=False)
-        bar.update(round(meter.done_s * 10) - bar.n)  # shows the new postfix too
+        bar.update(round(taken * 10) - bar.n)  # shows the new postfix too
         if seconds > 0 and progress is not None:
-            elapsed = time.monotonic() - started
-            fraction = meter.done_s / meter.total_s()
-            progress.append((elapsed, fraction, elapsed / fraction))
+            fraction = taken / total
+            progress.append((now - started, fraction, (now - started) / fraction))
         if on_result:
             on_result(unit, result)
 
@@ -212,6 +228,8 @@ def run_units(
                     executor = _executor(backend, workers, address, retries)
                 waiting.remove(unit)
                 running[executor.submit(unit)] = unit
+                if backend == "local":  # a local unit starts as it is submitted; on Ray, later
+                    meter.start(unit, time.time())
             if not running:
                 missing = sorted({u.after for u in waiting})
                 raise UserError(f"units wait for unknown units: {', '.join(missing)}")

@@ -32,15 +32,18 @@ def test_the_work_meter_corrects_each_kinds_expected_work_by_its_finished_units(
     pretrain = [Unit(f"p{i}", print, (), work=10.0, kind="pretrain") for i in range(2)]
     cells = [Unit(f"c{i}", print, (), work=1.0, kind="cell") for i in range(8)]
     meter = WorkMeter([*pretrain, *cells])
-    assert meter.total_s() == 28.0  # nothing finished: the priors as they are
+    assert meter.counts(0.0)[1] == 28.0  # nothing finished: the priors as they are
     meter.finish(cells[0], 2.0)  # a cell took 2 s: every expectation doubles
     assert meter.ratio("pretrain") == meter.ratio("cell") == 2.0
-    assert meter.total_s() == 2.0 + 2 * 20.0 + 7 * 2.0
+    assert meter.counts(0.0)[1] == 2.0 + 2 * 20.0 + 7 * 2.0
     meter.finish(pretrain[0], 80.0)  # the pre-trainings now by their own kind
     assert (meter.ratio("pretrain"), meter.ratio("cell")) == (8.0, 2.0)
-    assert meter.total_s() == 82.0 + 80.0 + 7 * 2.0  # the true total: 2 x 80 s and 8 x 2 s
+    assert meter.counts(0.0)[1] == 82.0 + 80.0 + 7 * 2.0  # the true total: 2 x 80 s and 8 x 2 s
     meter.finish(cells[1], 0.0)  # read from its folder: it tells nothing of the machine
-    assert meter.ratio("cell") == 2.0 and meter.total_s() == 82.0 + 80.0 + 6 * 2.0
+    assert meter.ratio("cell") == 2.0 and meter.counts(0.0)[1] == 82.0 + 80.0 + 6 * 2.0
+    meter.start(pretrain[1], at=100.0)  # the other pre-training runs from t = 100 s
+    assert meter.counts(130.0) == (82.0 + 30.0, 82.0 + 80.0 + 6 * 2.0)  # 30 s of its 80 taken
+    assert meter.counts(190.0) == (82.0 + 90.0, 82.0 + 90.0 + 6 * 2.0)  # past 80 s: ends now
 
 
 def test_the_progress_bar_counts_worker_seconds_and_records_its_estimates(monkeypatch):
