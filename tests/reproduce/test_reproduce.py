@@ -64,11 +64,43 @@ def _cell_results(out):
     return {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("eval.json")}
 
 
+class _Done:
+    """A unit already run: its ``_call`` result."""
+
+    def __init__(self, result):
+        self.result = result
+
+
+class InProcess:
+    """The local backend's executor, each unit run in this process as it is submitted: the
+    same functions with the same arguments (``backends._call``), without starting workers
+    (their start-up, importing torch and Meta-World, costs more than the smoke grid's units).
+    The tests that compare a backend's results with ``local_run``'s compare them with these."""
+
+    def __init__(self, *args):
+        pass
+
+    def submit(self, unit):
+        return _Done(backends._call(unit.fn, unit.args))
+
+    def wait_any(self, handles: list) -> list:
+        return list(handles)
+
+    def result(self, handle):
+        return handle.result
+
+    def close(self) -> None:
+        pass
+
+
 @pytest.fixture(scope="module")
 def local_run(small_data, tmp_path_factory):
+    """The smoke reproduction, its units run in this process (``InProcess``)."""
     tmp = tmp_path_factory.mktemp("local")
     data = _data_copy(small_data, tmp)
-    return reproduce(tmp / "out", smoke(data), "smoke"), data
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(backends, "_executor", InProcess)
+        return reproduce(tmp / "out", smoke(data), "smoke"), data
 
 
 @pytest.mark.sim
@@ -119,7 +151,7 @@ def test_ray_backend_gives_the_same_results_after_a_killed_worker(local_run, tmp
 
     monkeypatch.setattr(run_module, "grid", grid_with_a_fault)
     ray.cloudpickle.register_pickle_by_value(sys.modules[KillOnce.__module__])
-    ray_out = reproduce(tmp_path / "ray", few_arms(data, backend="ray"), "smoke")
+    ray_out = reproduce(tmp_path / "ray", few_arms(data, backend="ray", workers=1), "smoke")
     assert marker.exists()  # the unit's first attempt ran, and its worker was killed
     assert _rows(ray_out) == _rows_of_arms(out)
 
@@ -146,11 +178,12 @@ class KillOnce:
 
 
 @pytest.mark.sim
-def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path):
+def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path, monkeypatch):
     out, data = local_run
     killed = tmp_path / "killed"
     cmd = [sys.executable, "-m", "demoformer.cli", "reproduce", "--profile", "smoke",
-           "--out", str(killed), "--data", str(data), "--set", f"grid.arms={ARMS}"]  # fmt: skip
+           "--out", str(killed), "--data", str(data), "--set", f"grid.arms={ARMS}",
+           "--set", "parallel.workers=1"]  # fmt: skip
     proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 180
     while time.time() < deadline and proc.poll() is None:
@@ -161,6 +194,7 @@ def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path):
     proc.wait()
     finished = _cell_results(killed)
     assert finished, "the reproduction was killed before any cell finished"
+    monkeypatch.setattr(backends, "_executor", InProcess)  # (the killed one ran a worker)
     reproduce(killed, few_arms(data, workers=1), "smoke")  # one worker: the same results
     after = _cell_results(killed)
     assert all(after[p] == t for p, t in finished.items())  # finished cells were not redone
@@ -213,11 +247,12 @@ def test_action_noise_collects_and_pretrains_the_train_tasks_from_their_own_fold
 
 @pytest.mark.sim
 def test_proxy_study_reads_every_pretrained_run_of_a_reproduction(
-    local_run, tmp_path, run_as_script
+    local_run, tmp_path, run_as_script, monkeypatch
 ):
     out, _ = local_run
     script = Path(__file__).parents[2] / "studies" / "proxy.py"
     args = [str(out), str(tmp_path / "proxy"), "--k", "2", "--episodes", "2", "--workers", "1"]
+    monkeypatch.setattr(backends, "_executor", InProcess)  # its units, in this process
     code, _, err = run_as_script(script, *args)
     assert code == 0, err
     report = json.loads((tmp_path / "proxy" / "proxy.json").read_text())
