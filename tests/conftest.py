@@ -5,11 +5,13 @@ MuJoCo (or uses a simulated dataset) must carry ``@pytest.mark.sim``, so that
 
 from __future__ import annotations
 
+import json
 import os
 import runpy
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import pytest
@@ -67,22 +69,38 @@ def session_folder(tmp_path_factory, name: str) -> Path:
     return tmp_path_factory.getbasetemp().parent / name
 
 
+def build_once(tmp_path_factory, name: str, build: Callable[[Path], Any]) -> tuple[Path, Any]:
+    """``build(folder)`` once a test session into the ``session_folder`` ``name``; returns the
+    folder and what ``build`` returned (JSON, kept beside the folder). A second pytest-xdist
+    worker waits on the folder's lock, then finds it complete and reads what it returned. For
+    fixtures that tests only read."""
+    from demoformer.io.lock import folder_lock
+
+    out = session_folder(tmp_path_factory, name)
+    done = out.parent / f"{out.name}.complete"
+    with folder_lock(out, "tests"):
+        if not done.exists():
+            done.write_text(json.dumps(build(out)))
+    return out, json.loads(done.read_text())
+
+
 @pytest.fixture(scope="session")
 def small_data(tmp_path_factory):
     """Six scripted demonstrations each of a few quick tasks (real Meta-World episodes): three
     reach-to-pick-place train tasks, its three validation tasks, one of its test tasks, and push.
-    Collected once a session: a second pytest-xdist worker waits on the folder's lock, then
-    finds it complete."""
+    Collected once a session (``build_once``)."""
     from demoformer.data.collect import collect
-    from demoformer.io.lock import folder_lock
 
-    out = session_folder(tmp_path_factory, "data")
-    done = out.parent / f"{out.name}.complete"
-    with folder_lock(out, "tests"):
-        if not done.exists():
-            collect(SMALL_TASKS, out, num_demos=6, workers=2, progress_bar=False)
-            done.touch()
-    return out
+    def build(out: Path) -> None:
+        collect(SMALL_TASKS, out, num_demos=6, workers=2, progress_bar=False)
+
+    return build_once(tmp_path_factory, "data", build)[0]
+
+
+@pytest.fixture(scope="session")
+def built_once(tmp_path_factory) -> Callable[[str, Callable[[Path], Any]], tuple[Path, Any]]:
+    """``built_once(name, build)``: ``build_once`` for session-scoped fixtures of test files."""
+    return lambda name, build: build_once(tmp_path_factory, name, build)
 
 
 @pytest.fixture

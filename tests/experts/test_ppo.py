@@ -48,29 +48,29 @@ HOPELESS = replace(SHORT, timesteps=100, eval_every=100, n_envs=2, n_steps=50, b
 """A hundred steps: an expert of a hard task that never succeeds."""
 
 
-@pytest.fixture(scope="module")
-def reach_experts(tmp_path_factory):
-    """A reach expert trained for 6,000 steps (reach is easy: it already succeeds at times)."""
-    out = tmp_path_factory.mktemp("experts")
-    train_experts(["reach-v3"], out, TINY)
-    return out
+@pytest.fixture(scope="session")
+def reach_experts(built_once):
+    """A reach expert trained for 6,000 steps (reach is easy: it already succeeds at times);
+    trained once a session (``built_once``: the pytest-xdist workers share it), only read."""
+    return built_once("reach-experts", lambda out: train_experts(["reach-v3"], out, TINY))[0]
 
 
-@pytest.fixture(scope="module")
-def short_experts(tmp_path_factory):
+@pytest.fixture(scope="session")
+def short_experts(built_once):
     """A reach expert trained for ``SHORT``'s 1,200 steps."""
-    out = tmp_path_factory.mktemp("short")
-    train_experts(["reach-v3"], out, SHORT)
-    return out
+    return built_once("short-experts", lambda out: train_experts(["reach-v3"], out, SHORT))[0]
 
 
-@pytest.fixture(scope="module")
-def hopeless_experts(tmp_path_factory):
+@pytest.fixture(scope="session")
+def hopeless_experts(built_once):
     """``HOPELESS`` experts of pick-place and shelf-place, trained in two worker processes:
-    the folder and the summaries."""
-    out = tmp_path_factory.mktemp("hopeless")
+    the folder and the summaries that ``train_experts`` returned (once a session)."""
     tasks = ["pick-place-v3", "shelf-place-v3"]
-    return out, train_experts(tasks, out, HOPELESS, ParallelConfig(workers=2))
+
+    def build(out):
+        return train_experts(tasks, out, HOPELESS, ParallelConfig(workers=2))
+
+    return built_once("hopeless-experts", build)
 
 
 def test_training_writes_checkpoint_summary_and_logs(reach_experts):
@@ -156,7 +156,8 @@ def test_killed_training_resumes_from_its_last_evaluation(tmp_path):
 
 def test_collect_with_learned_expert_stores_only_successes(tmp_path, reach_experts):
     out = tmp_path / "data"
-    added = collect(["reach-v3"], out, num_demos=3, workers=1, progress_bar=False, expert="ppo",
+    # two demonstrations: their 20 attempts hold one success of this weak expert
+    added = collect(["reach-v3"], out, num_demos=2, workers=1, progress_bar=False, expert="ppo",
                     experts=str(reach_experts), min_expert_success=0.0)  # fmt: skip
     demos, attrs = read_task_file(task_file(out, "reach-v3"))
     assert added == {"reach-v3": len(demos)} and len(demos) > 0
@@ -183,19 +184,24 @@ def test_experts_train_in_worker_processes_and_on_ray_alike(hopeless_experts, tm
     assert on_ray["pick-place-v3"]["identity"] == summaries["pick-place-v3"]["identity"]
 
 
-def test_expert_that_never_succeeds_stores_nothing(hopeless_experts, tmp_path, capsys):
+def test_expert_that_never_succeeds_stores_nothing(hopeless_experts, tmp_path, capsys, monkeypatch):
+    from demoformer.data import collect as collect_module
+
     experts, _ = hopeless_experts
+    # a failed episode lasts 500 steps: give up after 3 attempts a demonstration, not 10
+    monkeypatch.setattr(collect_module, "ATTEMPTS_PER_DEMO", 3)
     out = tmp_path / "data"
     assert collect(["pick-place-v3"], out, num_demos=2, workers=1, progress_bar=False,
                    expert="ppo", experts=str(experts)) == {}  # fmt: skip
     assert "skipping pick-place-v3" in capsys.readouterr().err
     assert not task_file(out, "pick-place-v3").exists()
-    # without the threshold, it gives up after 10 attempts a demonstration and stores none
+    # without the threshold, it gives up after ATTEMPTS_PER_DEMO attempts and stores none
     collect(["pick-place-v3"], out, num_demos=1, workers=1, progress_bar=False, expert="ppo",
             experts=str(experts), min_expert_success=0.0)  # fmt: skip
     demos, attrs = read_task_file(task_file(out, "pick-place-v3"))
-    assert demos == [] and attrs["failures"] == 10
-    assert "only 0 of 1 demonstrations" in capsys.readouterr().err
+    assert demos == [] and attrs["failures"] == attrs["attempts"] == 3
+    err = capsys.readouterr().err
+    assert "only 0 of 1 demonstrations" in err and "the limit is 3 attempts" in err
 
 
 def test_expert_info_and_refusals(tmp_path, reach_experts, capsys):

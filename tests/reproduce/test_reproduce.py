@@ -93,14 +93,19 @@ class InProcess:
         pass
 
 
-@pytest.fixture(scope="module")
-def local_run(small_data, tmp_path_factory):
-    """The smoke reproduction, its units run in this process (``InProcess``)."""
-    tmp = tmp_path_factory.mktemp("local")
-    data = _data_copy(small_data, tmp)
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(backends, "_executor", InProcess)
-        return reproduce(tmp / "out", smoke(data), "smoke"), data
+@pytest.fixture(scope="session")
+def local_run(small_data, built_once):
+    """The smoke reproduction, its units run in this process (``InProcess``); once a session
+    (``built_once``: the pytest-xdist workers share it). Its output folder, and a copy of the
+    data it read."""
+
+    def build(tmp):
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(backends, "_executor", InProcess)
+            reproduce(tmp / "out", smoke(_data_copy(small_data, tmp)), "smoke")
+
+    tmp, _ = built_once("local-run", build)
+    return tmp / "out", tmp / "data"
 
 
 @pytest.mark.sim
