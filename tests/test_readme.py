@@ -17,10 +17,11 @@ TOY = {
     "collect": "--tasks push-v3,within-push:validation,push-wall-v3 --num-demos 4 --workers 1",
     "train": "--tasks push-v3 --profile smoke",
     "finetune": "--num-demos 2 --profile smoke",
-    "evaluate": "--episodes 2 --profile smoke",
+    "evaluate": "--episodes 2 --profile smoke --set eval.max_steps=10",
 }
 """Options appended to each quick-start command: fewer tasks, demonstrations, steps and
-episodes, and the smoke profile's policy sizes; nothing else."""
+episodes (ten steps an evaluated episode: each frame of its video is a software rendering), and
+the smoke profile's policy sizes; nothing else."""
 PYTHON_SIZES = {r"steps=100\b": "steps=2", r"range\(500\)": "range(10)",
                 r"episodes=20\b": "episodes=2"}  # fmt: skip
 OUTPUTS = {

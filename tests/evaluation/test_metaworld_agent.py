@@ -88,11 +88,12 @@ def test_metaworld_evaluation_of_a_finetuned_run_agrees_with_ours(small_data, tm
     run = finetune(Config().override({
         "adapt.task": TASK, "adapt.num_demos": 6, "adapt.data": str(small_data),
         "adapt.init": "random", "adapt.out": str(tmp_path / "ft"), "policy.d_model": 32,
-        "policy.max_demo_tokens": 32, "adapt.steps": 300, "adapt.lr": 1e-2,
-        "adapt.batch_size": 8,  # a third cheaper than 16 pairs, and as good (a third succeed)
+        "policy.max_demo_tokens": 32, "adapt.steps": 200, "adapt.lr": 1e-2,
+        "adapt.batch_size": 8,  # cheaper than 16 pairs, and as good (a third to a half succeed)
     }))  # fmt: skip
     n = 12
-    theirs, *_ = evaluation(metaworld_agent(run, device="cpu"), mt1_envs(TASK, 3), n)
+    # six environments: half the episodes run side by side (three took a third longer)
+    theirs, *_ = evaluation(metaworld_agent(run, device="cpu"), mt1_envs(TASK, 6), n)
     ours = evaluate(run, TASK, episodes=n, max_steps=500)["success_rate"]
     pooled = (theirs + ours) / 2
     error = np.sqrt(max(pooled * (1 - pooled), 0.05) * 2 / n)

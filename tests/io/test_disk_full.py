@@ -50,7 +50,7 @@ def _argv(stage: str, out, inputs) -> list[str]:
     if stage == "evaluate":
         videos = _sets(eval__video=1, eval__video_size=64)
         return ["evaluate", "--run", str(run), "--out", str(out), *videos,
-                *_sets(eval__episodes=2, eval__max_steps=15)]  # fmt: skip
+                *_sets(eval__episodes=2, eval__max_steps=8)]  # fmt: skip
     shutil.copy(inputs["results"], out / "results.csv")
     return ["report", str(out)]
 
@@ -94,7 +94,7 @@ def _check_complete(out) -> None:
             path.read_text()
 
 
-SHORT_DEMO = 8
+SHORT_DEMO = 4
 """Steps kept of the evaluated run's demonstrations: its video replays one (each frame is a
 software rendering), and a short one writes the same files."""
 
