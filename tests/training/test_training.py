@@ -150,9 +150,9 @@ def test_training_lowers_the_loss(arch, small_data, tmp_path, tiny_config):
         tmp_path,
         method="multitask",
         arch=arch,
-        steps=300,
+        steps=100,  # (the loss falls to 1% of the untrained policy's by 100 steps)
         lr=2e-3,
-        eval_every=300,
+        eval_every=100,
         batch_size=8,
     )
     before_policy = build_policy(config.policy)
