@@ -97,6 +97,17 @@ def small_data(tmp_path_factory):
     return build_once(tmp_path_factory, "data", build)[0]
 
 
+@pytest.fixture
+def one_ray_at_a_time(tmp_path_factory):
+    """Holds a lock that all pytest-xdist workers share while the test runs, so that no two
+    tests start a local Ray instance at once: each starts a handful of daemon processes; side by
+    side on 2 busy cores the two Ray tests took 39 and 47 s, one after the other 22 and 37 s."""
+    from demoformer.io.lock import folder_lock
+
+    with folder_lock(session_folder(tmp_path_factory, "ray-lock"), "tests"):
+        yield
+
+
 @pytest.fixture(scope="session")
 def built_once(tmp_path_factory) -> Callable[[str, Callable[[Path], Any]], tuple[Path, Any]]:
     """``built_once(name, build)``: ``build_once`` for session-scoped fixtures of test files."""

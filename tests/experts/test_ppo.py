@@ -175,7 +175,9 @@ def test_collect_with_learned_expert_stores_only_successes(tmp_path, reach_exper
     assert main(["collect", "--tasks", "reach-v3", "--num-demos", "4", "--out", str(out)]) == 2
 
 
-def test_experts_train_in_worker_processes_and_on_ray_alike(hopeless_experts, tmp_path):
+def test_experts_train_in_worker_processes_and_on_ray_alike(
+    hopeless_experts, tmp_path, one_ray_at_a_time
+):
     _, summaries = hopeless_experts
     assert sorted(summaries) == ["pick-place-v3", "shelf-place-v3"]  # two worker processes
     assert summaries["pick-place-v3"]["success_rate"] == 0.0

@@ -142,7 +142,9 @@ def test_rerun_skips_finished_cells(local_run, monkeypatch):
 
 
 @pytest.mark.sim
-def test_ray_backend_gives_the_same_results_after_a_killed_worker(local_run, tmp_path, monkeypatch):
+def test_ray_backend_gives_the_same_results_after_a_killed_worker(
+    local_run, tmp_path, monkeypatch, one_ray_at_a_time
+):
     ray = pytest.importorskip("ray")
     out, data = local_run
     marker = tmp_path / "killed"
