@@ -20,8 +20,9 @@ run: $(STAMP)
 # pytest-xdist: one test process a core; an idle process takes tests from a busy one
 # (worksteal), which balanced the suite better than keeping each file in one process, at the
 # same CPU time; the session's small dataset is collected once for all of them. test-fast stays
-# serial: its tests are short, and starting the processes cost more than it saved
-# (docs/development.md).
+# serial: on this 2-core machine beside other jobs xdist cost 30% more CPU time (each process
+# imports and collects everything) and ended no sooner, 46-53 s serially against 51-64 s (it
+# won, 36 s against 47 s, only while the other core was free) (docs/development.md).
 XDIST := -n auto --dist worksteal
 
 test: $(STAMP)
