@@ -17,16 +17,11 @@ export PYOPENGL_PLATFORM ?= osmesa
 run: $(STAMP)
 	$(BIN)/demoformer reproduce --profile $(PROFILE) --out $(OUT)
 
-# pytest-xdist: one test process a core; an idle process takes tests from a busy one
-# (worksteal), which balanced the suite better than keeping each file in one process, at the
-# same CPU time; the session's small dataset is collected once for all of them. test-fast stays
-# serial: on this 2-core machine beside other jobs xdist cost 30% more CPU time (each process
-# imports and collects everything) and ended no sooner, 46-53 s serially against 51-64 s (it
-# won, 36 s against 47 s, only while the other core was free) (docs/development.md).
-XDIST := -n auto --dist worksteal
-
+# Tests run on pytest-xdist, one test process a core (pyproject.toml's addopts; `-n 0` runs
+# them serially): on the idle 2-core machine the suite took 110 s against 261 s serially before,
+# and the not-sim tests 23 s against 37 s serially (docs/development.md).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(XDIST) tests
+	$(BIN)/python -m pytest -q tests
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not sim" tests
