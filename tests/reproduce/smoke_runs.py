@@ -1,0 +1,75 @@
+"""What the reproduction tests share: the smoke profile's configuration, reading its results, and
+an executor that runs the units in the test process."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+
+from demoformer import backends
+from demoformer.reproduce.profiles import build_config
+
+ARMS = "reptile:transformer,random:mlp"
+"""Two of the smoke grid's six arms, in its order, one of them pre-trained: the grid of the tests
+that run a reproduction again (killed midway), to compare with the same cells of ``local_run``."""
+
+
+def smoke(data, overrides: dict | None = None, **parallel):
+    """The smoke profile reading ``data`` (with ``overrides``), its units run as
+    ``parallel`` says."""
+    layer = {"grid.data": str(data), **(overrides or {})}
+    return build_config("smoke", layer, {f"parallel.{k}": v for k, v in parallel.items()})
+
+
+def few_arms(data, **parallel):
+    """The smoke profile on the ``ARMS`` alone."""
+    return smoke(data, {"grid.arms": ARMS}, **parallel)
+
+
+def data_copy(small_data, tmp_path):
+    data = tmp_path / "data"
+    shutil.copytree(small_data, data)
+    return data
+
+
+def read_rows(out):
+    with open(out / "results.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def rows_of_arms(out):
+    """The rows of ``out``'s results that belong to the ``ARMS``."""
+    return [r for r in read_rows(out) if f"{r['init']}:{r['arch']}" in ARMS.split(",")]
+
+
+def cell_results(out):
+    return {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("eval.json")}
+
+
+class _Done:
+    """A unit already run: its ``_call`` result."""
+
+    def __init__(self, result):
+        self.result = result
+
+
+class InProcess:
+    """The local backend's executor, each unit run in this process as it is submitted: the
+    same functions with the same arguments (``backends._call``), without starting workers
+    (their start-up, importing torch and Meta-World, costs more than the smoke grid's units).
+    The tests that compare a backend's results with ``local_run``'s compare them with these."""
+
+    def __init__(self, *args):
+        pass
+
+    def submit(self, unit):
+        return _Done(backends._call(unit.fn, unit.args))
+
+    def wait_any(self, handles: list) -> list:
+        return list(handles)
+
+    def result(self, handle):
+        return handle.result
+
+    def close(self) -> None:
+        pass

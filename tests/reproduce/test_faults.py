@@ -1,0 +1,112 @@
+"""A reproduction survives faults with the same results: a Ray worker killed midway, the whole
+reproduction killed and resumed without redoing finished cells, and a cell killed between its
+policy files."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from demoformer import backends
+from demoformer.reproduce import run as run_module
+from demoformer.reproduce.cells import Cell
+from demoformer.reproduce.grid import grid, pretrain_config, run_cell, run_pretrain
+from demoformer.reproduce.run import reproduce
+
+from .smoke_runs import ARMS, InProcess, cell_results, few_arms, read_rows, rows_of_arms, smoke
+
+
+@pytest.mark.sim
+def test_ray_backend_gives_the_same_results_after_a_killed_worker(
+    local_run, tmp_path, monkeypatch, one_ray_at_a_time
+):
+    ray = pytest.importorskip("ray")
+    out, data = local_run
+    marker = tmp_path / "killed"
+
+    def grid_with_a_fault(*args):
+        units = grid(*args)
+        victim = next(u for u in units if u.fn is run_pretrain)
+        run_dir = Path(pretrain_config(*victim.args).pretrain.out)
+        victim.fn = KillOnce(victim.fn, marker, run_dir)
+        return units
+
+    monkeypatch.setattr(run_module, "grid", grid_with_a_fault)
+    ray.cloudpickle.register_pickle_by_value(sys.modules[KillOnce.__module__])
+    ray_out = reproduce(tmp_path / "ray", few_arms(data, backend="ray", workers=1), "smoke")
+    assert marker.exists()  # the unit's first attempt ran, and its worker was killed
+    assert read_rows(ray_out) == rows_of_arms(out)
+
+
+class KillOnce:
+    """A unit whose first attempt SIGKILLs its own worker process midway (once its run folder
+    holds its metrics log), so that Ray retries it; later attempts just run it."""
+
+    def __init__(self, fn, marker: Path, run_dir: Path):
+        self.fn, self.marker, self.run_dir = fn, marker, run_dir
+
+    def __call__(self, *args):
+        if self.marker.exists():
+            return self.fn(*args)
+        self.marker.write_text(str(os.getpid()))
+        threading.Thread(target=self._kill_when_started, daemon=True).start()
+        self.fn(*args)
+        os.kill(os.getpid(), signal.SIGKILL)  # had the unit ended first: killed at its end
+
+    def _kill_when_started(self) -> None:
+        while not (self.run_dir / "metrics.jsonl").exists():
+            time.sleep(0.005)  # polls for the state; no fixed wait
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+@pytest.mark.sim
+def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path, monkeypatch):
+    out, data = local_run
+    killed = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "demoformer.cli", "reproduce", "--profile", "smoke",
+           "--out", str(killed), "--data", str(data), "--set", f"grid.arms={ARMS}",
+           "--set", "parallel.workers=1"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:
+        if list((killed / "cells").rglob("eval.json")):
+            break
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = cell_results(killed)
+    assert finished, "the reproduction was killed before any cell finished"
+    monkeypatch.setattr(backends, "_executor", InProcess)  # (the killed one ran a worker)
+    reproduce(killed, few_arms(data, workers=1), "smoke")  # one worker: the same results
+    after = cell_results(killed)
+    assert all(after[p] == t for p, t in finished.items())  # finished cells were not redone
+    assert read_rows(killed) == rows_of_arms(out)
+
+
+@pytest.mark.sim
+def test_cell_killed_between_its_policy_files_is_redone_to_the_same_result(
+    small_data, tmp_path, monkeypatch
+):
+    from demoformer.policies import checkpoint
+
+    config, data = smoke(small_data), str(small_data)
+    cell = Cell("reach-to-pick-place", "random", "mlp", 1, 0, "pick-place-v3")
+    whole = run_cell(config, data, str(tmp_path / "whole"), cell)
+
+    def killed(*args, **kwargs):  # the process dies after policy.json, before the weights
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as patch:
+        patch.setattr(checkpoint, "save_tensors_atomic", killed)
+        with pytest.raises(KeyboardInterrupt):
+            run_cell(config, data, str(tmp_path / "killed"), cell)
+    run = next((tmp_path / "killed" / "cells").rglob("policy.json")).parent
+    assert not (run / "model.safetensors").exists()
+    assert run_cell(config, data, str(tmp_path / "killed"), cell) == whole
