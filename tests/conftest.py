@@ -5,10 +5,14 @@ MuJoCo (or uses a simulated dataset) must carry ``@pytest.mark.sim``, so that
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import runpy
+import subprocess
 import sys
+import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -97,15 +101,54 @@ def small_data(tmp_path_factory):
     return build_once(tmp_path_factory, "data", build)[0]
 
 
-@pytest.fixture
-def one_ray_at_a_time(tmp_path_factory):
-    """Holds a lock that all pytest-xdist workers share while the test runs, so that no two
-    tests start a local Ray instance at once: each starts a handful of daemon processes; side by
-    side on 2 busy cores the two Ray tests took 39 and 47 s, one after the other 22 and 37 s."""
-    from demoformer.io.lock import folder_lock
+def ray_folder() -> Path:
+    """The folder of this test session's shared Ray instance (one for all pytest-xdist
+    workers of a run)."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"pid{os.getpid()}"
+    return Path(tempfile.gettempdir()) / f"demoformer-tests-ray-{run}"
 
-    with folder_lock(session_folder(tmp_path_factory, "ray-lock"), "tests"):
-        yield
+
+def start_ray_head() -> Path:
+    """Start the session's Ray instance (``tests/ray_head.py``) in the background, unless a
+    process of this session already has; returns its folder."""
+    folder = ray_folder()
+    try:
+        folder.mkdir(parents=True)  # exclusive: the session's first process starts it
+    except FileExistsError:
+        return folder
+    with open(folder / "users", "a") as users:
+        users.write(f"{os.getpid()}\n")
+    with open(folder / "log", "w") as log:
+        script = Path(__file__).with_name("ray_head.py")
+        subprocess.Popen([sys.executable, str(script), str(folder)], stdin=subprocess.DEVNULL,
+                         stdout=log, stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+    return folder
+
+
+def pytest_collection_finish(session) -> None:
+    """Start the Ray instance as soon as a selected test needs it (``ray_address``), so that its
+    start-up, seconds of daemon processes, overlaps the tests that run before."""
+    needed = any("ray_address" in getattr(item, "fixturenames", ()) for item in session.items)
+    if needed and importlib.util.find_spec("ray") is not None:
+        start_ray_head()
+
+
+@pytest.fixture(scope="session")
+def ray_address() -> str:
+    """The address of a one-CPU Ray instance that all processes of the test session share:
+    the tests that run units on Ray connect to it (``parallel.address``) rather than each
+    starting a local instance (4 s of daemons here, and two side by side on 2 busy cores took
+    twice as long); its tasks run one at a time. It ends when its users have."""
+    pytest.importorskip("ray")
+    folder = start_ray_head()
+    with open(folder / "users", "a") as users:
+        users.write(f"{os.getpid()}\n")
+    address, deadline = folder / "address", time.monotonic() + 120
+    while not address.exists():
+        if time.monotonic() > deadline:
+            pytest.fail(f"the tests' Ray instance did not start: see {folder / 'log'}")
+        time.sleep(0.05)
+    return address.read_text()
 
 
 @pytest.fixture(scope="session")

@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 
 from demoformer.cli import main
+from demoformer.envs.rendering import setup_rendering
+from demoformer.evaluation import video
 
 README = Path(__file__).parents[1] / "README.md"
 TOY = {
@@ -48,9 +50,18 @@ def test_quick_start_blocks_are_the_four_stages():
     assert "FewShotPolicy" in block("python") and len(block("python").splitlines()) <= 20
 
 
+def plain_rendering(env, *args, **kwargs):
+    """``setup_rendering`` without anti-aliasing and shadows: a software-rendered frame costs a
+    quarter of the time (the video's 88 frames were most of this test), the same frames' files."""
+    env.model.vis.quality.offsamples = 0
+    env.model.light_castshadow[:] = 0
+    return setup_rendering(env, *args, **kwargs)
+
+
 @pytest.mark.sim
 def test_quick_start_runs_as_printed_at_toy_size(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(video, "setup_rendering", plain_rendering)
     for line in block("shell").splitlines():
         argv = shlex.split(line, comments=True)[1:]
         assert main(argv + TOY[argv[0]].split()) == 0, line

@@ -91,10 +91,10 @@ def test_metaworld_evaluation_of_a_finetuned_run_agrees_with_ours(small_data, tm
         "policy.max_demo_tokens": 32, "adapt.steps": 200, "adapt.lr": 1e-2,
         "adapt.batch_size": 8,  # cheaper than 16 pairs, and as good (a third to a half succeed)
     }))  # fmt: skip
-    n = 12
-    # six environments: half the episodes run side by side (three took a third longer)
-    theirs, *_ = evaluation(metaworld_agent(run, device="cpu"), mt1_envs(TASK, 6), n)
-    ours = evaluate(run, TASK, episodes=n, max_steps=500)["success_rate"]
+    n, horizon = 12, 200  # both protocols end an episode after 200 steps (reach's succeed sooner)
+    envs = mt1_envs(TASK, 3, max_episode_steps=horizon)  # a quarter of the episodes side by side
+    theirs, *_ = evaluation(metaworld_agent(run, device="cpu"), envs, n)
+    ours = evaluate(run, TASK, episodes=n, max_steps=horizon)["success_rate"]
     pooled = (theirs + ours) / 2
     error = np.sqrt(max(pooled * (1 - pooled), 0.05) * 2 / n)
     assert abs(theirs - ours) <= 3 * error, (theirs, ours)

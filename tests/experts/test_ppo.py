@@ -176,12 +176,12 @@ def test_collect_with_learned_expert_stores_only_successes(tmp_path, reach_exper
 
 
 def test_experts_train_in_worker_processes_and_on_ray_alike(
-    hopeless_experts, tmp_path, one_ray_at_a_time
+    hopeless_experts, tmp_path, ray_address
 ):
     _, summaries = hopeless_experts
     assert sorted(summaries) == ["pick-place-v3", "shelf-place-v3"]  # two worker processes
     assert summaries["pick-place-v3"]["success_rate"] == 0.0
-    ray = ParallelConfig(backend="ray", workers=1)
+    ray = ParallelConfig(backend="ray", workers=1, address=ray_address)
     on_ray = train_experts(["pick-place-v3"], tmp_path / "ray", HOPELESS, ray)
     assert on_ray["pick-place-v3"]["identity"] == summaries["pick-place-v3"]["identity"]
 

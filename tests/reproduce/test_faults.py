@@ -25,7 +25,7 @@ from .smoke_runs import ARMS, InProcess, cell_results, few_arms, read_rows, rows
 
 @pytest.mark.sim
 def test_ray_backend_gives_the_same_results_after_a_killed_worker(
-    local_run, tmp_path, monkeypatch, one_ray_at_a_time
+    local_run, tmp_path, monkeypatch, ray_address
 ):
     ray = pytest.importorskip("ray")
     out, data = local_run
@@ -40,7 +40,8 @@ def test_ray_backend_gives_the_same_results_after_a_killed_worker(
 
     monkeypatch.setattr(run_module, "grid", grid_with_a_fault)
     ray.cloudpickle.register_pickle_by_value(sys.modules[KillOnce.__module__])
-    ray_out = reproduce(tmp_path / "ray", few_arms(data, backend="ray", workers=1), "smoke")
+    on_ray = few_arms(data, backend="ray", workers=1, address=ray_address)
+    ray_out = reproduce(tmp_path / "ray", on_ray, "smoke")
     assert marker.exists()  # the unit's first attempt ran, and its worker was killed
     assert read_rows(ray_out) == rows_of_arms(out)
 

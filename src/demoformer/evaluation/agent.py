@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
-import metaworld  # noqa: F401  (registers the Meta-World environments)
+import metaworld
 import numpy as np
 
 from demoformer.config import EvalConfig
@@ -122,13 +122,14 @@ def metaworld_agent(
     return MetaWorldAgent(policy, demos, demo_index, seed)
 
 
-def mt1_envs(task: str, num_envs: int = 1, seed: int = 0):
+def mt1_envs(task: str, num_envs: int = 1, seed: int = 0, max_episode_steps: int | None = None):
     """A synchronous vector of Meta-World MT1 environments of ``task`` (same-step autoreset),
-    sub-environment ``i`` seeded with ``seed + i`` so that they run different variations."""
+    sub-environment ``i`` seeded with ``seed + i`` so that they run different variations;
+    episodes end at ``max_episode_steps`` (Meta-World's 500 by default)."""
 
     def make(i: int):
-        return lambda: gym.make(
-            "Meta-World/MT1", env_name=task, seed=seed + i, disable_env_checker=True
+        return lambda: metaworld.make_mt_envs(
+            task, seed=seed + i, max_episode_steps=max_episode_steps
         )
 
     return gym.vector.SyncVectorEnv(

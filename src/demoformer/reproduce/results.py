@@ -18,7 +18,6 @@ import numpy as np
 from demoformer.errors import UserError
 from demoformer.evaluation.metrics import metric_columns, report_columns
 from demoformer.io.atomic import write_bytes_atomic
-from demoformer.policies import POLICY_LABELS
 
 __all__ = ["columns", "load_results", "report_columns", "write_results"]
 
@@ -47,7 +46,9 @@ INIT_LABELS = {
     "multitask": "Multi-Task",
     "multitask-noft": "Multi-Task, no fine-tuning",
 }
-ORDERS = {"setting": list(SETTING_TITLES), "init": list(INIT_LABELS), "arch": list(POLICY_LABELS)}
+ORDERS = {"setting": list(SETTING_TITLES), "init": list(INIT_LABELS)}
+"""The paper's order of settings and initialisations; architectures follow their registration
+(``policy_labels``)."""
 CELL = ("setting", "init", "arch", "k")
 TASK_CELL = ("setting", "task", "init", "arch", "k")
 Arm = tuple[str, str, str]  # (init, arch, legend label)
@@ -111,12 +112,21 @@ def rank(value: str, order: list[str]) -> tuple[int, str]:
 
 def arm_label(init: str, arch: str) -> str:
     """A readable name of an (init, arch) arm, e.g. "Reptile Transformer"."""
-    return f"{INIT_LABELS.get(init, init)} {POLICY_LABELS.get(arch, arch)}"
+    return f"{INIT_LABELS.get(init, init)} {policy_labels().get(arch, arch)}"
+
+
+def policy_labels() -> dict[str, str]:
+    """The registered architectures and their labels, in registration order. Imported when a
+    label is needed, so that reading and checking a results file does not import torch."""
+    from demoformer.policies import POLICY_LABELS
+
+    return POLICY_LABELS
 
 
 def sort_key(cell: dict[str, Any]) -> tuple:
     """Sort key of a cell: setting, task (if any), init and arch in paper order, then K."""
-    setting, init, arch = (rank(cell[key], order) for key, order in ORDERS.items())
+    setting, init = (rank(cell[key], order) for key, order in ORDERS.items())
+    arch = rank(cell["arch"], list(policy_labels()))
     return (setting, cell.get("task", ""), init, arch, cell["k"])
 
 
