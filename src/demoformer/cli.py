@@ -187,18 +187,31 @@ def cmd_report(p: argparse.ArgumentParser) -> None:
         help="reproductions of one configuration run in parts (e.g. one setting a folder): "
         "merge their results, episodes and learning curves into RESULTS",
     )
+    p.add_argument(
+        "--readme",
+        type=Path,
+        metavar="FILE",
+        help="also write the summary table with readable labels into the Markdown FILE, between "
+        "its <!-- results:begin --> and <!-- results:end --> markers (the README's headline)",
+    )
 
     def run(args) -> None:
+        from demoformer.reproduce.headline import readme_parts, update_readme
+
+        if args.readme:
+            readme_parts(args.readme)  # a FILE without the markers fails before any writing
         if args.merge:
             from demoformer.io.lock import folder_lock
             from demoformer.reproduce.merge import merge_runs
 
             with folder_lock(args.results, "report"):
                 print(f"report written to {merge_runs(args.results, args.merge)}")
-            return
-        from demoformer.reproduce.report import write_report
+        else:
+            from demoformer.reproduce.report import write_report
 
-        print(f"report written to {write_report(args.results)}")
+            print(f"report written to {write_report(args.results)}")
+        if args.readme:
+            print(f"headline written to {update_readme(args.readme, args.results)}")
 
     p.set_defaults(handler=run)
 

@@ -209,3 +209,29 @@ def test_empty_results_draw_no_data(tmp_path):
     _assert_png(tmp_path / "empty.png")
     figure1([_row(init="random")], tmp_path / "no-reptile.png")  # a setting, but no arm to draw
     _assert_png(tmp_path / "no-reptile.png")
+
+
+def test_report_writes_the_labelled_headline_between_the_readme_markers(tmp_path, capsys):
+    from demoformer.cli import main
+    from demoformer.reproduce.headline import BEGIN, END
+
+    _write_csv(tmp_path, _synthetic_rows())
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# Title\n\nBefore.\n\n{BEGIN}\nan old table\n{END}\n\nAfter.\n")
+    assert main(["report", str(tmp_path), "--readme", str(readme)]) == 0
+    text = readme.read_text()
+    assert text.startswith(f"# Title\n\nBefore.\n\n{BEGIN}\n") and text.endswith(
+        f"{END}\n\nAfter.\n"
+    )
+    assert "an old table" not in text
+    assert "over 2 seeds of the mean over a setting's 2 test tasks, 20 episodes a cell:" in text
+    # Reptile Transformer, Reach -> Pick-Place, K = 1: seeds 0.5/0.6 and 0.6/0.7 -> 60.0 ± 5.0
+    assert "| Reach → Pick-Place | Reptile | Transformer | 60.0 ± 5.0 | 80.0 ± 5.0 |" in text
+    assert text.count("\n| ") == 2 + 2 * len(ARMS)  # header, rule, a row per setting and arm
+    # a file without the markers: a one-line error, exit 2, nothing written
+    (tmp_path / "REPORT.md").unlink()
+    readme.write_text("no markers\n")
+    capsys.readouterr()
+    assert main(["report", str(tmp_path), "--readme", str(readme)]) == 2
+    assert "no <!-- results:begin -->" in capsys.readouterr().err
+    assert readme.read_text() == "no markers\n" and not (tmp_path / "REPORT.md").exists()

@@ -1,7 +1,4 @@
-"""The reproduction report: ``results.csv`` to figures, tables and ``REPORT.md``.
-
-Only matplotlib and numpy are needed; the report never imports torch or Meta-World.
-"""
+"""The reproduction report: ``results.csv`` to figures, tables and ``REPORT.md``."""
 
 from __future__ import annotations
 
