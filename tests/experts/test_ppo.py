@@ -28,36 +28,41 @@ from demoformer.experts.ppo.train import train_expert, train_experts
 pytestmark = pytest.mark.sim
 
 TINY = PPOConfig(
-    timesteps=6000,
+    timesteps=3200,
     n_envs=4,
     n_steps=100,
     batch_size=100,
     n_epochs=5,
-    learning_rate=1e-3,
+    learning_rate=3e-3,
     hidden="64,64",
     activation="relu",
     max_episode_steps=100,
-    eval_every=2000,
-    eval_episodes=4,
-    report_episodes=10,
+    eval_every=800,
+    eval_episodes=1,
+    report_episodes=5,
+    stop_at_success=2.0,
 )
-SHORT = replace(TINY, timesteps=1200, eval_every=400, eval_episodes=2, report_episodes=3)
-"""Three evaluations' worth of training: for the mechanics of resuming and extending a run."""
-HOPELESS = replace(SHORT, timesteps=100, eval_every=100, n_envs=2, n_steps=50, batch_size=50,
-                   max_episode_steps=50)  # fmt: skip
-"""A hundred steps: an expert of a hard task that never succeeds."""
+"""3,200 steps (8 rollouts of 4 environments; an evaluation on 1 episode every 2 rollouts, never
+stopping early; 5 report episodes): at this learning rate, reach's best checkpoint is weak but
+already heads for the goal."""
+SHORT = replace(TINY, timesteps=600, eval_every=200, n_envs=2, report_episodes=1)
+"""Three evaluations' worth of training (one 200-step rollout of 2 environments each), reported
+on 1 episode: for the mechanics of resuming and extending a run."""
+HOPELESS = replace(SHORT, timesteps=100, eval_every=100, n_envs=1, max_episode_steps=50)
+"""A hundred steps in 1 environment: an expert of a hard task that never succeeds."""
 
 
 @pytest.fixture(scope="session")
 def reach_experts(built_once):
-    """A reach expert trained for 6,000 steps (reach is easy: it already succeeds at times);
-    trained once a session (``built_once``: the pytest-xdist workers share it), only read."""
+    """A reach expert trained for ``TINY``'s 3,200 steps (reach is easy: it already succeeds at
+    times); trained once a session (``built_once``: the pytest-xdist workers share it), only
+    read."""
     return built_once("reach-experts", lambda out: train_experts(["reach-v3"], out, TINY))[0]
 
 
 @pytest.fixture(scope="session")
 def short_experts(built_once):
-    """A reach expert trained for ``SHORT``'s 1,200 steps."""
+    """A reach expert trained for ``SHORT``'s 600 steps."""
     return built_once("short-experts", lambda out: train_experts(["reach-v3"], out, SHORT))[0]
 
 
@@ -77,11 +82,11 @@ def test_training_writes_checkpoint_summary_and_logs(reach_experts):
     summaries = read_experts_index(reach_experts)
     assert list(summaries) == ["reach-v3"]
     s = summaries["reach-v3"]
-    assert s["timesteps"] == TINY.timesteps and s["stopped_by"] in ("budget", "success")
+    assert s["timesteps"] == TINY.timesteps and s["stopped_by"] == "budget"
     assert s["report_episodes"] == TINY.report_episodes and 0.0 <= s["success_rate"] <= 1.0
-    assert s["best_timesteps"] in (2000, 4000, 6000) and s["wall_time_s"] > 0
+    assert s["best_timesteps"] in (800, 1600, 2400, 3200) and s["wall_time_s"] > 0
     records = [json.loads(line) for line in (reach_experts / "reach-v3/metrics.jsonl").open()]
-    assert [r["step"] for r in records] == [2000, 4000, 6000]
+    assert [r["step"] for r in records] == [800, 1600, 2400, 3200]
     best = max(r["eval_success_rate"] for r in records)
     assert s["selection_success"] == best
     assert any((reach_experts / "reach-v3/tensorboard").rglob("events.out.tfevents*"))
@@ -125,12 +130,12 @@ def test_same_seed_same_expert_and_resume(tmp_path, short_experts):
     assert ours["identity"] == theirs["identity"]
     # finished: a re-run trains nothing; a larger budget resumes from the saved state
     assert train_expert("reach-v3", again, SHORT)["wall_time_s"] == ours["wall_time_s"]
-    longer = train_expert("reach-v3", again, replace(SHORT, timesteps=1600))
-    assert longer["timesteps"] == 1600
+    longer = train_expert("reach-v3", again, replace(SHORT, timesteps=800))
+    assert longer["timesteps"] == 800
     steps = [json.loads(line)["step"] for line in (again / "reach-v3/metrics.jsonl").open()]
-    assert steps == [400, 800, 1200, 1600]
+    assert steps == [200, 400, 600, 800]
     assert main(["expert", "train", "--tasks", "reach-v3", "--out", str(again),
-                 "--timesteps", "1600", "--hidden", "64"]) == 2  # fmt: skip
+                 "--timesteps", "800", "--hidden", "64"]) == 2  # fmt: skip
 
 
 def test_killed_training_resumes_from_its_last_evaluation(tmp_path):
@@ -151,12 +156,12 @@ def test_killed_training_resumes_from_its_last_evaluation(tmp_path):
     summary = read_experts_index(out)["reach-v3"]
     assert summary["timesteps"] == SHORT.timesteps
     steps = [json.loads(line)["step"] for line in (out / "reach-v3/metrics.jsonl").open()]
-    assert steps == [400, 800, 1200]
+    assert steps == [200, 400, 600]
 
 
 def test_collect_with_learned_expert_stores_only_successes(tmp_path, reach_experts):
     out = tmp_path / "data"
-    # two demonstrations: their 20 attempts hold one success of this weak expert
+    # two demonstrations: this weak expert succeeds on 2 of its first 9 attempts (of at most 20)
     added = collect(["reach-v3"], out, num_demos=2, workers=1, progress_bar=False, expert="ppo",
                     experts=str(reach_experts), min_expert_success=0.0)  # fmt: skip
     demos, attrs = read_task_file(task_file(out, "reach-v3"))
@@ -210,7 +215,7 @@ def test_expert_info_and_refusals(tmp_path, reach_experts, capsys):
     png = tmp_path / "curves.png"
     assert main(["expert", "info", str(reach_experts), "--curves", "--plot", str(png)]) == 0
     out = capsys.readouterr().out
-    assert "reach-v3" in out and "by timesteps: 2,000:" in out
+    assert "reach-v3" in out and "by timesteps: 800:" in out and " 1,600:" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = str(tmp_path / "data")
     base = ["collect", "--num-demos", "1", "--out", data, "--expert", "ppo"]
