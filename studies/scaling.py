@@ -33,6 +33,7 @@ from demoformer.config.args import override, parse_sets
 from demoformer.errors import run_script
 from demoformer.io.atomic import write_json
 from demoformer.policies import build_policy
+from demoformer.reproduce.comparisons import load_episodes, paired
 from demoformer.reproduce.grid import dart_data
 from demoformer.reproduce.profiles import build_config, plan
 from demoformer.reproduce.results import pretrain_dir
@@ -137,14 +138,51 @@ def main() -> None:
         table.append(dict(axis=axis, value=value, setting=setting, method=method, arch=arch,
                           **pooled_success(cells), val_loss=sum(val_loss) / len(val_loss),
                           compute=flops / unit_compute, seeds=len(seeds), k=args.k))  # fmt: skip
+    pairs = claims(rows, where, args.k)
     command = vars(args) | {"out": str(args.out), "figure": str(args.figure), "keep": None}
     if args.keep:  # the kept rows' own command goes with them
-        table = kept_rows(args.keep, table) + table
         earlier = json.loads(args.keep.read_text())
+        table = kept_rows(args.keep, table) + table
+        measured = {c["point"] for c in pairs}
+        pairs = [c for c in earlier.get("claims", []) if c["point"] not in measured] + pairs
         command["keep"] = {"file": str(args.keep), "command": earlier.get("command")}
-    write_json(args.out / "scaling.json", {"rows": table, "command": command})
+    write_json(args.out / "scaling.json", {"rows": table, "claims": pairs, "command": command})
     plot(table, args.figure)
     print_table(table)
+    print_claims(pairs)
+
+
+CLAIMS = ((("reptile", "transformer"), ("reptile", "lstm")),
+          (("reptile", "transformer"), ("multitask", "transformer")))  # fmt: skip
+"""The paper's two claims as paired comparisons: the transformer ahead of the LSTM (both
+meta-trained with Reptile), and Reptile ahead of Multi-Task (both transformers)."""
+
+
+def claims(rows: list[dict[str, Any]], where: dict, k: int) -> list[dict[str, Any]]:
+    """At each point (axis value and setting) where both arms of a claim ran: the paired
+    difference of their success over the episodes both ran (the same variations, seeds and
+    demonstrations), with its 95% bootstrap interval over episodes."""
+    points = {}
+    for (axis, value, setting, _, _), (out, tag, _) in where.items():
+        points[axis, value, setting] = (Path(out), "/".join(tag.split("/")[:2]) + "/")
+    found = []
+    for (axis, value, setting), (out, prefix) in points.items():
+        episodes = load_episodes(out, [r for r in rows if r["key"].startswith(prefix)])
+        for a, b in CLAIMS:
+            difference = paired(episodes, setting, a, b, k)
+            if difference is not None:
+                found.append(dict(point=f"{axis}={value} {setting}", a=":".join(a),
+                                  b=":".join(b), **difference))  # fmt: skip
+    return found
+
+
+def print_claims(pairs: list[dict[str, Any]]) -> None:
+    """The paired comparisons as a markdown table (points of success, 95% interval)."""
+    print("| point | A | B | A - B, points [95% CI] | paired episodes |")
+    print("| --- | --- | --- | --- | --- |")
+    for c in pairs:
+        ci = f"{100 * c['mean']:+.1f} [{100 * c['low']:+.1f}, {100 * c['high']:+.1f}]"
+        print(f"| {c['point']} | {c['a']} | {c['b']} | {ci} | {c['n']} |")
 
 
 def kept_rows(path: Path, table: list[dict[str, Any]]) -> list[dict[str, Any]]:

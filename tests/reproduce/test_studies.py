@@ -88,3 +88,35 @@ def test_across_seeds_is_a_student_t_interval_over_the_seeds():
     assert math.isclose(d["low"], 0.5 - 12.7062 * 0.25, rel_tol=1e-4)
     assert math.isclose(d["high"], 0.5 + 12.7062 * 0.25, rel_tol=1e-4)
     assert math.isnan(across_seeds([0.3])["low"]) and across_seeds([0.3])["mean"] == 0.3
+
+
+def test_scaling_pairs_each_claim_over_the_episodes_both_arms_ran(tmp_path, monkeypatch):
+    import importlib.util
+    import json
+    import sys
+    from pathlib import Path
+
+    from demoformer.reproduce.results import cell_dir
+
+    script = Path(__file__).parents[2] / "studies" / "scaling.py"
+    spec = importlib.util.spec_from_file_location("scaling_study", script)
+    scaling = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "scaling_study", scaling)
+    spec.loader.exec_module(scaling)
+    wins = {"reptile-transformer": [1, 1, 1, 0], "reptile-lstm": [1, 0, 0, 0]}
+    rows, where = [], {}
+    for arm, successes in wins.items():
+        init, arch = arm.split("-")
+        run = cell_dir(tmp_path / "steps8000", "push-to-pick-place", init, arch, 5, 0, "hammer-v3")
+        run.mkdir(parents=True)
+        records = [{"episode": i, "success": bool(s)} for i, s in enumerate(successes)]
+        (run / "eval.json").write_text(json.dumps({"per_episode": records}))
+        tag = f"steps8000/push-to-pick-place/{arm}/"
+        rows.append(dict(key=tag + "k5", setting="push-to-pick-place", init=init, arch=arch,
+                         k=5, seed=0, task="hammer-v3"))  # fmt: skip
+        where["steps", 8000, "push-to-pick-place", init, arch] = (str(tmp_path / "steps8000"),
+                                                                  tag, 1.0)  # fmt: skip
+    [claim] = scaling.claims(rows, where, k=5)  # the Multi-Task arm did not run: one claim
+    assert claim["point"] == "steps=8000 push-to-pick-place" and claim["n"] == 4
+    assert (claim["a"], claim["b"]) == ("reptile:transformer", "reptile:lstm")
+    assert math.isclose(claim["mean"], 0.5) and 0 < claim["high"] and claim["low"] <= 0.5
