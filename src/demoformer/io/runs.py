@@ -7,8 +7,6 @@ import json
 import math
 from pathlib import Path
 
-from torch.utils.tensorboard import SummaryWriter
-
 from demoformer.config import SCHEMA_VERSION, Config
 from demoformer.config.compat import normalize
 from demoformer.errors import UserError
@@ -49,6 +47,8 @@ class RunLogger:
         with open(self.path, "a+b") as f:
             f.truncate(offset)
         self.file = open(self.path, "a")
+        from torch.utils.tensorboard import SummaryWriter  # a second's import, for writers only
+
         self.tb = SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=purge_step)
 
     def log(self, record: dict) -> None:
