@@ -73,3 +73,27 @@ def test_validation_fine_tunes_by_the_adapt_spec_for_its_own_steps():
     assert (spec.lr, spec.batch_size, spec.steps, spec.obs_noise) == (3e-4, 8, 7, 0.0)
     assert spec.translate == 0.0  # validation is a fixed yardstick: no augmentation
     assert spec.method == config.adapt.method and spec.grad_clip == config.adapt.grad_clip
+
+
+def test_a_finished_run_is_reused_only_with_the_options_it_was_trained_with(
+    toys, toy_data, tmp_path
+):
+    import shutil
+
+    import pytest
+
+    from demoformer.errors import UserError
+
+    config = toys.pretrain_config(toy_data, tmp_path / "a", method="multitask")
+    train(config, progress_bar=False)
+    again = config.override({"pretrain.resume": True})
+    assert train(again, progress_bar=False) == tmp_path / "a"  # the same options: reused
+    with pytest.raises(UserError, match=r"other options \(pretrain\.lr, pretrain\.steps\)"):
+        train(again.override({"pretrain.lr": 0.5, "pretrain.steps": 7}), progress_bar=False)
+    shutil.copytree(
+        tmp_path / "a", tmp_path / "linked"
+    )  # elsewhere: its paths differ, not what it learned
+    linked = again.override({"pretrain.out": str(tmp_path / "linked")})
+    assert train(linked, progress_bar=False) == tmp_path / "linked"
+    with pytest.raises(UserError, match=r"policy\.d_model"):
+        train(linked.override({"policy.d_model": 8}), progress_bar=False)

@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 from demoformer.config import SCHEMA_VERSION, Config
+from demoformer.config.args import as_dict
 from demoformer.config.compat import normalize
 from demoformer.errors import UserError
 from demoformer.io.atomic import read_json, write_json
@@ -33,6 +34,36 @@ def write_config(run_dir: Path, resolved: dict, resume: bool = False) -> None:
                 "resume it with the same ones, or use another --out"
             )
     write_json(path, resolved)
+
+
+PLACES = ("out", "data", "train_data", "resume")
+"""Pre-training options that say where a run reads and writes, not what it learns: a run folder
+linked from elsewhere holds other values of them."""
+
+
+def trained_options(config: Config) -> dict[str, dict]:
+    """What decides a pre-training's weights, as its ``config.json`` holds it: the ``pretrain``
+    section bar ``PLACES``, and the ``policy`` section."""
+    pretrain = {k: v for k, v in as_dict(config.pretrain).items() if k not in PLACES}
+    return json.loads(json.dumps({"pretrain": pretrain, "policy": config.policy.to_dict()}))
+
+
+def refuse_other_options(run_dir: Path | str, sections: dict[str, dict]) -> None:
+    """Refuse to reuse the finished run ``run_dir`` when its ``config.json`` (read by the one
+    compatibility rule) differs from ``sections`` in a key they give, naming the keys: a
+    finished run is reused as it is, so it would report another configuration's weights."""
+    saved = normalize(read_json(Path(run_dir) / CONFIG_FILE), Config)
+    diff = sorted(
+        f"{name}.{key}"
+        for name, values in sections.items()
+        for key, value in values.items()
+        if saved.get(name, {}).get(key) != value
+    )
+    if diff:
+        raise UserError(
+            f"{run_dir}: holds a finished run trained with other options ({', '.join(diff)}); "
+            "use another --out"
+        )
 
 
 class RunLogger:

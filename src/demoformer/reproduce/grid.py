@@ -22,6 +22,7 @@ from demoformer.envs.catalog import Setting
 from demoformer.evaluation.evaluate import RESULT_FILE, evaluate
 from demoformer.evaluation.validation import success_validator
 from demoformer.io.atomic import read_json
+from demoformer.io.runs import refuse_other_options, trained_options
 from demoformer.io.state import saved_info
 from demoformer.policies.checkpoint import MODEL_FILE
 from demoformer.reproduce.cells import Cell
@@ -105,6 +106,9 @@ def pretrain_unit(key: str, config: Config, data: str, out: str, p: Setting, met
     work = 0.0 if (run / MODEL_FILE).exists() else pretrain_work(config, arch, len(p.validation))
     info = saved_info(run)
     done = partial(str, run) if info and info.get("finished") else None
+    if done:  # a finished run (perhaps linked from another study) must be this unit's
+        refuse_other_options(run, trained_options(pretrain_config(config, data, out, p, method,
+                                                                  arch, seed)))  # fmt: skip
     return Unit(key, run_pretrain, (config, data, out, p, method, arch, seed), work=work,
                 done=done, kind=f"pretrain:{arch}")  # fmt: skip
 

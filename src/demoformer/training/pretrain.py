@@ -28,7 +28,7 @@ from demoformer.data.store import observation_stats
 from demoformer.errors import UserError
 from demoformer.io.lock import folder_lock
 from demoformer.io.platform import resolve_device
-from demoformer.io.runs import RunLogger, write_config
+from demoformer.io.runs import RunLogger, refuse_other_options, trained_options, write_config
 from demoformer.io.state import STATE_DIR, TrainingState, load_state, save_state
 from demoformer.policies import build_policy
 from demoformer.policies.checkpoint import MODEL_FILE, save_policy
@@ -279,6 +279,7 @@ def train(
     with folder_lock(config.pretrain.out, "train"):
         saved = saved_state(config.pretrain)
         if saved and saved.info.get("finished"):
+            refuse_other_options(config.pretrain.out, trained_options(config))
             return Path(config.pretrain.out)
         tasks = load_tasks(config.pretrain)
         run = Pretraining(config.pretrain, config.policy, tasks, validation_spec(config),
