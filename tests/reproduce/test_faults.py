@@ -4,6 +4,7 @@ policy files."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -84,11 +85,14 @@ def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path, 
     proc.wait()
     finished = cell_results(killed)
     assert finished, "the reproduction was killed before any cell finished"
+    killed_for = json.loads((killed / "reproduce.json").read_text())["wall_time_s"]
+    assert killed_for > 0  # the killed invocation's time, to its last finished unit, counts
     monkeypatch.setattr(backends, "_executor", InProcess)  # (the killed one ran a worker)
     reproduce(killed, few_arms(data, workers=1), "smoke")  # one worker: the same results
     after = cell_results(killed)
     assert all(after[p] == t for p, t in finished.items())  # finished cells were not redone
     assert read_rows(killed) == rows_of_arms(out)
+    assert json.loads((killed / "reproduce.json").read_text())["wall_time_s"] > killed_for
 
 
 @pytest.mark.sim

@@ -97,11 +97,14 @@ def _reproduce(out: Path, config: Config, profile_name: str) -> Path:
     data = Path(config.grid.data) if config.grid.data else out / "data"
     collect_grid_data(config, data, dart_data(config, str(out)), workers)
     rows: dict[str, dict] = {}
+    earlier = info["wall_time_s"]
 
     def record(unit: Unit, result: Any) -> None:
         if unit.fn is run_cell:
             rows[unit.key] = result
             write_results(out / RESULTS_FILE, list(rows.values()))
+        info["wall_time_s"] = earlier + time.monotonic() - start  # a killed run counts to here
+        write_json(info_path, info)
 
     spans: dict[str, tuple[float, float]] = {}
     progress: list[tuple[float, float, float]] = []
@@ -111,7 +114,7 @@ def _reproduce(out: Path, config: Config, profile_name: str) -> Path:
         run_units(units, parallel.backend, workers, parallel.address or None, on_result=record,
                   retries=parallel.retries, spans=spans, progress=progress)  # fmt: skip
     finally:
-        info["wall_time_s"] += time.monotonic() - start
+        info["wall_time_s"] = earlier + time.monotonic() - start
         units_wall = time.time() - units_start
         info.update(units_wall_s=units_wall, unit_seconds=sum(e - s for s, e in spans.values()),
                     core_busy_fraction=busy_fraction(spans, workers, units_wall),
