@@ -143,8 +143,11 @@ def main() -> None:
     if args.keep:  # the kept rows' own command goes with them
         earlier = json.loads(args.keep.read_text())
         table = kept_rows(args.keep, table) + table
-        measured = {c["point"] for c in pairs}
-        pairs = [c for c in earlier.get("claims", []) if c["point"] not in measured] + pairs
+        measured = {(c["point"], c["a"], c["b"]) for c in pairs}
+        kept = [
+            c for c in earlier.get("claims", []) if (c["point"], c["a"], c["b"]) not in measured
+        ]
+        pairs = kept + pairs
         command["keep"] = {"file": str(args.keep), "command": earlier.get("command")}
     write_json(args.out / "scaling.json", {"rows": table, "claims": pairs, "command": command})
     plot(table, args.figure)
