@@ -142,12 +142,8 @@ def main() -> None:
     command = vars(args) | {"out": str(args.out), "figure": str(args.figure), "keep": None}
     if args.keep:  # the kept rows' own command goes with them
         earlier = json.loads(args.keep.read_text())
-        table = kept_rows(args.keep, table) + table
-        measured = {(c["point"], c["a"], c["b"]) for c in pairs}
-        kept = [
-            c for c in earlier.get("claims", []) if (c["point"], c["a"], c["b"]) not in measured
-        ]
-        pairs = kept + pairs
+        table = kept(earlier["rows"], table, point) + table
+        pairs = kept(earlier.get("claims", []), pairs, compared) + pairs
         command["keep"] = {"file": str(args.keep), "command": earlier.get("command")}
     write_json(args.out / "scaling.json", {"rows": table, "claims": pairs, "command": command})
     plot(table, args.figure)
@@ -188,12 +184,16 @@ def print_claims(pairs: list[dict[str, Any]]) -> None:
         print(f"| {c['point']} | {c['a']} | {c['b']} | {ci} | {c['n']} |")
 
 
-def kept_rows(path: Path, table: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """The rows of the earlier study at ``path`` that ``table`` does not measure again (same
-    axis, value, setting, method and architecture), in their order."""
-    measured = {point(r) for r in table}
-    rows = json.loads(path.read_text())["rows"]
-    return [r for r in rows if point(r) not in measured]
+def kept(earlier: list[dict[str, Any]], new: list[dict[str, Any]], key: Callable) -> list[dict]:
+    """The entries of an earlier study that this run does not measure again (the same ``key``:
+    ``point`` for rows, ``compared`` for claims), in their order."""
+    measured = {key(entry) for entry in new}
+    return [entry for entry in earlier if key(entry) not in measured]
+
+
+def compared(claim: dict[str, Any]) -> tuple:
+    """What a claim compares: its point and its two arms."""
+    return (claim["point"], claim["a"], claim["b"])
 
 
 def point(row: dict[str, Any]) -> tuple:

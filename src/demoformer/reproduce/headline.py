@@ -9,6 +9,7 @@ from typing import Any
 
 from demoformer.errors import UserError
 from demoformer.io.atomic import read_json, write_bytes_atomic
+from demoformer.reproduce.report import mean_std, pivot
 from demoformer.reproduce.results import (
     INIT_LABELS,
     META_FILE,
@@ -34,18 +35,11 @@ def headline(rows: list[dict[str, Any]], max_steps: int | None = None) -> str:
     setting's test tasks, one column per K) with its caption: seeds, tasks, episodes and their
     ``max_steps`` where known."""
     cells = aggregate(rows)
-    ks = sorted({c["k"] for c in cells})
     labels = policy_labels()
-    table: dict[tuple[str, str, str], dict[int, str]] = {}
-    for c in cells:
-        key = (SETTING_TITLES.get(c["setting"], c["setting"]), _init_label(c["init"], c["arch"]),
-               labels.get(c["arch"], c["arch"]))  # fmt: skip
-        table.setdefault(key, {})[c["k"]] = f"{100 * c['mean']:.1f} ± {100 * c['std']:.1f}"
-    lines = [
-        ["setting", "initialisation", "arch", *(f"K={k}" for k in ks)],
-        ["---"] * (3 + len(ks)),
-    ]
-    lines += [[*key, *(by_k.get(k, "–") for k in ks)] for key, by_k in table.items()]
+    labelled = [{**c, "setting": SETTING_TITLES.get(c["setting"], c["setting"]),
+                 "initialisation": _init_label(c["init"], c["arch"]),
+                 "arch": labels.get(c["arch"], c["arch"])} for c in cells]  # fmt: skip
+    table = pivot(labelled, ("setting", "initialisation", "arch"), mean_std)
     seeds = sorted({c["n_seeds"] for c in cells})
     tasks = sorted(
         {len({r["task"] for r in rows if r["setting"] == s}) for s in {c["setting"] for c in cells}}
@@ -57,7 +51,7 @@ def headline(rows: list[dict[str, Any]], max_steps: int | None = None) -> str:
         + (f" of at most {max_steps} steps" if max_steps else "")
         + " a cell:"
     )
-    return caption + "\n\n" + "\n".join("| " + " | ".join(line) + " |" for line in lines)
+    return f"{caption}\n\n{table}"
 
 
 def _span(values: list[int]) -> str:

@@ -91,12 +91,12 @@ def _pct(value: float) -> str:
     return f"{100 * value:.1f}"
 
 
-def _mean_std(cell: dict[str, Any]) -> str:
+def mean_std(cell: dict[str, Any]) -> str:
     """A cell's "mean ± std" success in %."""
     return f"{_pct(cell['mean'])} ± {_pct(cell['std'])}"
 
 
-def _pivot(cells: list[dict[str, Any]], keys: tuple[str, ...], fmt: Callable) -> str:
+def pivot(cells: list[dict[str, Any]], keys: tuple[str, ...], fmt: Callable) -> str:
     """A table with one row per distinct ``keys`` value and one column per K."""
     ks = sorted({c["k"] for c in cells})
     rows: dict[tuple, dict[int, str]] = {}
@@ -109,11 +109,11 @@ def _pivot(cells: list[dict[str, Any]], keys: tuple[str, ...], fmt: Callable) ->
 
 def markdown_tables(rows: list[dict[str, Any]]) -> str:
     """A summary table (mean ± std over seeds, %) and a per-task table (mean over seeds, %)."""
-    summary = _pivot(aggregate(rows), ("setting", "init", "arch"), _mean_std)
-    tasks = _pivot(per_task(rows), ("setting", "task", "init", "arch"), lambda c: _pct(c["mean"]))
+    summary = pivot(aggregate(rows), ("setting", "init", "arch"), mean_std)
+    tasks = pivot(per_task(rows), ("setting", "task", "init", "arch"), lambda c: _pct(c["mean"]))
     extra = "".join(
         f"\n## {column}: mean ± std (ddof=0) over seeds of the mean over test tasks\n\n"
-        + _pivot(aggregate(rows, column), ("setting", "init", "arch"),
+        + pivot(aggregate(rows, column), ("setting", "init", "arch"),
                  lambda c: f"{c['mean']:.3g} ± {c['std']:.3g}") + "\n"
         for column in report_columns()
     )  # fmt: skip
@@ -138,16 +138,16 @@ def _compare(
     a, b = cells.get((setting, *reptile, k)), cells.get((setting, *other, k))
     if a is None or b is None:
         return None
-    start = f"At K={k}, Reptile Transformer reaches {_mean_std(a)}%"
+    start = f"At K={k}, Reptile Transformer reaches {mean_std(a)}%"
     d = paired(episodes, setting, reptile, other, k)
     if d is None:
         verb = (
             "above" if a["mean"] > b["mean"] else "below" if a["mean"] < b["mean"] else "equal to"
         )
-        return (f"{start}, {verb} {arm_label(*other)} at {_mean_std(b)}% (no per-episode "
+        return (f"{start}, {verb} {arm_label(*other)} at {mean_std(b)}% (no per-episode "
                 "records to pair: the difference is untested).")  # fmt: skip
     return (
-        f"{start} and {arm_label(*other)} {_mean_std(b)}%: paired difference "
+        f"{start} and {arm_label(*other)} {mean_std(b)}%: paired difference "
         f"{100 * d['mean']:+.1f} points [{100 * d['low']:+.1f}, {100 * d['high']:+.1f}] over "
         f"{d['n']} episodes, {VERDICTS[verdict(d)]}."
     )
