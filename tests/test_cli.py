@@ -90,7 +90,7 @@ def test_corrupt_files_are_refused_and_left_alone(kind, message, tmp_path, small
     assert path.read_bytes() == before
 
 
-def test_tasks_command_and_the_data_store_do_not_import_torch():
+def test_tasks_command_the_data_store_and_scripted_collection_do_not_import_torch():
     code = "\n".join(
         [
             "import sys",
@@ -99,10 +99,14 @@ def test_tasks_command_and_the_data_store_do_not_import_torch():
             "print('torch' in sys.modules)",
             "import demoformer.data.store",  # records provenance: the torch version, not torch
             "print('torch' in sys.modules)",
+            "from demoformer.data.collect import collect",  # its worker processes import this
+            "from demoformer.experts import make_expert",
+            "make_expert('reach-v3')",
+            "print('torch' in sys.modules)",
         ]
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-2:] == ["False", "False"]
+    assert out.stdout.strip().splitlines()[-3:] == ["False", "False", "False"]
 
 
 def test_study_scripts_end_bad_input_with_one_line_and_exit_2(tmp_path):

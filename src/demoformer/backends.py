@@ -4,11 +4,10 @@ so they give the same results."""
 
 from __future__ import annotations
 
-import multiprocessing
 import time
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,7 +15,7 @@ from tqdm import tqdm
 
 from demoformer.config import BACKENDS
 from demoformer.errors import UserError
-from demoformer.io.process import die_with_parent
+from demoformer.io.process import die_with_parent, worker_context
 
 
 @dataclass
@@ -37,10 +36,11 @@ class Unit:
 
 
 class _Local:
-    """A process pool over the machine's cores."""
+    """A process pool over the machine's cores, its workers started with the modules of the
+    units' functions imported (``worker_context``)."""
 
-    def __init__(self, workers: int):
-        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+    def __init__(self, workers: int, modules: list[str]):
+        self.pool = ProcessPoolExecutor(workers, mp_context=worker_context(modules),
                                         initializer=die_with_parent)  # fmt: skip
 
     def submit(self, unit: Unit):
@@ -54,6 +54,26 @@ class _Local:
 
     def close(self) -> None:
         self.pool.shutdown(cancel_futures=True)
+
+
+class _InProcess:
+    """One local worker: each unit runs in this process as it is submitted, the same function
+    with the same arguments as in a worker (single-threaded), without starting a worker process
+    (its imports of torch and Meta-World take seconds, more than a small unit)."""
+
+    def submit(self, unit: Unit) -> Future:
+        done: Future = Future()
+        done.set_result(_call(unit.fn, unit.args))
+        return done
+
+    def wait_any(self, handles: list) -> list:
+        return list(handles)
+
+    def result(self, handle: Future) -> Any:
+        return handle.result()
+
+    def close(self) -> None:
+        pass
 
 
 class _Ray:
@@ -159,9 +179,14 @@ def busy_fraction(spans: dict[str, tuple[float, float]], workers: int, wall_s: f
     return sum(end - start for start, end in spans.values()) / max(workers * wall_s, 1e-9)
 
 
-def _executor(backend: str, workers: int, address: str | None, retries: int) -> _Local | _Ray:
-    """The local process pool of ``workers``, or the Ray instance (or cluster at ``address``)."""
-    return _Local(workers) if backend == "local" else _Ray(workers, address, retries)
+def _executor(
+    backend: str, workers: int, address: str | None, retries: int, modules: list[str]
+) -> _InProcess | _Local | _Ray:
+    """The local process pool of ``workers`` (this process for one) with ``modules`` imported,
+    or the Ray instance (or the cluster at ``address``)."""
+    if backend == "ray":
+        return _Ray(workers, address, retries)
+    return _InProcess() if workers == 1 else _Local(workers, modules)
 
 
 def run_units(
@@ -225,7 +250,8 @@ def run_units(
             ready = [u for u in waiting if u.after is None or u.after in results]
             for unit in sorted(ready, key=lambda u: order[u.key])[: slots - len(running)]:
                 if executor is None:  # started once there is a unit to run
-                    executor = _executor(backend, workers, address, retries)
+                    modules = sorted({u.fn.__module__ for u in units})
+                    executor = _executor(backend, workers, address, retries, modules)
                 waiting.remove(unit)
                 running[executor.submit(unit)] = unit
                 if backend == "local":  # a local unit starts as it is submitted; on Ray, later

@@ -91,7 +91,7 @@ def test_metaworld_evaluation_of_a_finetuned_run_agrees_with_ours(small_data, tm
         "policy.max_demo_tokens": 32, "adapt.steps": 200, "adapt.lr": 1e-2,
         "adapt.batch_size": 8,  # cheaper than 16 pairs, and as good (a third to a half succeed)
     }))  # fmt: skip
-    n, horizon = 12, 200  # both protocols end an episode after 200 steps (reach's succeed sooner)
+    n, horizon = 12, 100  # both protocols end an episode after 100 steps (successes come sooner)
     envs = mt1_envs(TASK, 3, max_episode_steps=horizon)  # a quarter of the episodes side by side
     theirs, *_ = evaluation(metaworld_agent(run, device="cpu"), envs, n)
     ours = evaluate(run, TASK, episodes=n, max_steps=horizon)["success_rate"]

@@ -41,8 +41,9 @@ def test_local_workers_die_when_the_run_is_killed_on_its_own_pid():
     deadline = time.monotonic() + 120
     workers: set[int] = set()
     while time.monotonic() < deadline and run.poll() is None:
-        # the two pool workers (and the spawn resource tracker) once the units run
-        workers = {p for p in children(run.pid) if "spawn_main" in _cmdline(p)}
+        # the two pool workers once the units run: children of the run's fork server
+        servers = {p for p in children(run.pid) if "forkserver" in _cmdline(p)}
+        workers = {w for server in servers for w in children(server)}
         if len(workers) == 2:
             break
         time.sleep(0.05)

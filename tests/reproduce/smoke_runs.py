@@ -1,12 +1,10 @@
-"""What the reproduction tests share: the smoke profile's configuration, reading its results, and
-an executor that runs the units in the test process."""
+"""What the reproduction tests share: the smoke profile's configuration and reading its results."""
 
 from __future__ import annotations
 
 import csv
 import shutil
 
-from demoformer import backends
 from demoformer.reproduce.profiles import build_config
 
 ARMS = "reptile:transformer,random:mlp"
@@ -44,32 +42,3 @@ def rows_of_arms(out):
 
 def cell_results(out):
     return {p: p.stat().st_mtime_ns for p in (out / "cells").rglob("eval.json")}
-
-
-class _Done:
-    """A unit already run: its ``_call`` result."""
-
-    def __init__(self, result):
-        self.result = result
-
-
-class InProcess:
-    """The local backend's executor, each unit run in this process as it is submitted: the
-    same functions with the same arguments (``backends._call``), without starting workers
-    (their start-up, importing torch and Meta-World, costs more than the smoke grid's units).
-    The tests that compare a backend's results with ``local_run``'s compare them with these."""
-
-    def __init__(self, *args):
-        pass
-
-    def submit(self, unit):
-        return _Done(backends._call(unit.fn, unit.args))
-
-    def wait_any(self, handles: list) -> list:
-        return list(handles)
-
-    def result(self, handle):
-        return handle.result
-
-    def close(self) -> None:
-        pass

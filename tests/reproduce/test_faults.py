@@ -15,13 +15,12 @@ from pathlib import Path
 
 import pytest
 
-from demoformer import backends
 from demoformer.reproduce import run as run_module
 from demoformer.reproduce.cells import Cell
 from demoformer.reproduce.grid import grid, pretrain_config, run_cell, run_pretrain
 from demoformer.reproduce.run import reproduce
 
-from .smoke_runs import ARMS, InProcess, cell_results, few_arms, read_rows, rows_of_arms, smoke
+from .smoke_runs import ARMS, cell_results, few_arms, read_rows, rows_of_arms, smoke
 
 
 @pytest.mark.sim
@@ -69,7 +68,7 @@ class KillOnce:
 
 
 @pytest.mark.sim
-def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path, monkeypatch):
+def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path):
     out, data = local_run
     killed = tmp_path / "killed"
     cmd = [sys.executable, "-m", "demoformer.cli", "reproduce", "--profile", "smoke",
@@ -87,8 +86,7 @@ def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path, 
     assert finished, "the reproduction was killed before any cell finished"
     killed_for = json.loads((killed / "reproduce.json").read_text())["wall_time_s"]
     assert killed_for > 0  # the killed invocation's time, to its last finished unit, counts
-    monkeypatch.setattr(backends, "_executor", InProcess)  # (the killed one ran a worker)
-    reproduce(killed, few_arms(data, workers=1), "smoke")  # one worker: the same results
+    reproduce(killed, few_arms(data, workers=1), "smoke")
     after = cell_results(killed)
     assert all(after[p] == t for p, t in finished.items())  # finished cells were not redone
     assert read_rows(killed) == rows_of_arms(out)

@@ -18,7 +18,7 @@ from demoformer.reproduce.profiles import build_config, plan
 from demoformer.reproduce.results import columns
 from demoformer.reproduce.run import reproduce
 
-from .smoke_runs import InProcess, cell_results, read_rows, smoke
+from .smoke_runs import cell_results, read_rows, smoke
 
 
 @pytest.mark.sim
@@ -103,12 +103,11 @@ def test_action_noise_collects_and_pretrains_the_train_tasks_from_their_own_fold
 
 @pytest.mark.sim
 def test_proxy_study_reads_every_pretrained_run_of_a_reproduction(
-    local_run, tmp_path, run_as_script, monkeypatch
+    local_run, tmp_path, run_as_script
 ):
     out, _ = local_run
     script = Path(__file__).parents[2] / "studies" / "proxy.py"
     args = [str(out), str(tmp_path / "proxy"), "--k", "2", "--episodes", "2", "--workers", "1"]
-    monkeypatch.setattr(backends, "_executor", InProcess)  # its units, in this process
     code, _, err = run_as_script(script, *args)
     assert code == 0, err
     report = json.loads((tmp_path / "proxy" / "proxy.json").read_text())

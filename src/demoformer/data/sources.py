@@ -10,7 +10,6 @@ from pathlib import Path
 
 from demoformer.config import CollectConfig
 from demoformer.errors import UserError
-from demoformer.experts.ppo.expert_file import expert_identity, load_ppo_expert, read_experts_index
 
 
 @dataclass
@@ -54,7 +53,14 @@ def ppo_source(
     tasks: list[str], experts_dir: Path, min_success: float
 ) -> tuple[ExpertSource, dict[str, float]]:
     """The learned experts of ``tasks`` (each checked: right task, right observation size)
-    and, by task, the success rates of those to skip because they succeed too rarely."""
+    and, by task, the success rates of those to skip because they succeed too rarely. (PyTorch
+    is imported here, so that a collection with scripted experts does without it.)"""
+    from demoformer.experts.ppo.expert_file import (
+        expert_identity,
+        load_ppo_expert,
+        read_experts_index,
+    )
+
     summaries = read_experts_index(experts_dir)
     identity, skipped = {}, {}
     for task in tasks:

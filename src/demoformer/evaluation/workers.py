@@ -16,7 +16,7 @@ from demoformer.data.store import Demo
 from demoformer.envs.factory import make_envs
 from demoformer.evaluation.finetuned import load_run
 from demoformer.evaluation.rollout import RolloutSpec, add_stats, rollout
-from demoformer.io.process import die_with_parent
+from demoformer.io.process import die_with_parent, worker_context
 
 
 @contextmanager
@@ -90,10 +90,7 @@ def worker_pool(helpers: int):
     once, where the platform has one (else spawned)."""
     if _POOL.get("size", 0) < helpers:
         _close_pool()
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
-        if ctx.get_start_method() == "forkserver":
-            ctx.set_forkserver_preload([__name__])
+        ctx = worker_context([__name__])
         counter = ctx.Array("q", 2)
         _POOL.update(pool=ctx.Pool(helpers, _init_worker, (counter,)), counter=counter,
                      size=helpers)  # fmt: skip
