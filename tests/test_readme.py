@@ -16,16 +16,16 @@ from demoformer.evaluation import video
 
 README = Path(__file__).parents[1] / "README.md"
 TOY = {
-    "collect": "--tasks push-v3,within-push:validation,push-wall-v3 --num-demos 4 --workers 1",
-    "train": "--tasks push-v3 --profile smoke",
+    "collect": "--tasks push-v3,within-push:validation,push-wall-v3 --num-demos 2 --workers 1",
+    "train": "--tasks push-v3 --profile smoke --val-demos 1 --val-heldout 1",
     "finetune": "--num-demos 2 --profile smoke",
     "evaluate": "--episodes 2 --profile smoke --set eval.max_steps=10",
 }
-"""Options appended to each quick-start command: fewer tasks, demonstrations, steps and
-episodes (ten steps an evaluated episode: each frame of its video is a software rendering), and
-the smoke profile's policy sizes; nothing else."""
+"""Options appended to each quick-start command: fewer tasks, demonstrations (two a task, one of
+them held out for validation), steps and episodes (ten steps an evaluated episode: each frame of
+its video is a software rendering), and the smoke profile's policy sizes; nothing else."""
 PYTHON_SIZES = {r"steps=100\b": "steps=2", r"range\(500\)": "range(10)",
-                r"episodes=20\b": "episodes=2"}  # fmt: skip
+                r"episodes=20\b": "episodes=2, max_steps=10"}  # fmt: skip
 OUTPUTS = {
     "collect": ["data/push-wall-v3.hdf5", "data/dataset.json"],
     "train": ["runs/reptile/model.safetensors", "runs/reptile/config.json"],

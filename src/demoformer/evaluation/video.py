@@ -84,9 +84,10 @@ def render_episodes(
 ) -> list[Path]:
     """Run the episodes of ``seeds`` as one batch and write video ``i`` to
     ``str(path_pattern).format(i)`` (``write_video``: MP4, or GIF keeping every ``stride``-th
-    frame): the episode (left) beside its demonstration (right)."""
-    envs = [setup_rendering(env, size, camera) for env in make_envs(task, len(seeds) + 1)]
-    demo_env, envs = envs[0], envs[1:]
+    frame): the episode (left) beside its demonstration (right), replayed in the first
+    episode's environment once the batch has ended (a software renderer costs a third of a
+    second to set up)."""
+    envs = [setup_rendering(env, size, camera) for env in make_envs(task, len(seeds))]
     frames: list[list[np.ndarray]] = [[] for _ in seeds]
     try:
         rollout(
@@ -102,9 +103,9 @@ def render_episodes(
         for i, seed in enumerate(seeds):
             demo = demos[choose_demo(seed, len(demos), spec.rng_seed)]
             path = Path(str(path_pattern).format(i))
-            write_video(path, side_by_side(frames[i], replay_frames(demo_env, demo)), fps, stride)
+            write_video(path, side_by_side(frames[i], replay_frames(envs[0], demo)), fps, stride)
             paths.append(path)
     finally:
-        for env in (demo_env, *envs):
+        for env in envs:
             env.close()
     return paths
