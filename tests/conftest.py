@@ -9,11 +9,12 @@ import importlib.util
 import json
 import os
 import runpy
+import signal
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -176,3 +177,90 @@ def run_as_script(capsys, monkeypatch) -> Callable[..., tuple[int, str, str]]:
         return code, out, err
 
     return run
+
+
+class ForkedCommand:
+    """``demoformer ARGV`` in a child process forked from this test process, in a session of its
+    own: a process to kill or to make wait, without an interpreter's start and the imports of
+    torch and Meta-World (seconds each time). With ``capture``, its stdout and stderr come back
+    through pipes (``stdout``, ``stderr``: files to read as it writes); else they, like its
+    stdin, are ``/dev/null``."""
+
+    def __init__(self, argv: list[str], capture: bool = False):
+        pipes = [os.pipe() for _ in range(2)] if capture else []
+        self.pid = os.fork()
+        if self.pid == 0:
+            for read, _ in pipes:
+                os.close(read)
+            self._child(argv, [write for _, write in pipes])
+        for _, write in pipes:
+            os.close(write)
+        self.stdout, self.stderr = (os.fdopen(read) for read, _ in pipes) if capture else (
+            None, None)  # fmt: skip
+        self.returncode: int | None = None
+
+    @staticmethod
+    def _child(argv: list[str], outputs: list[int]) -> None:
+        """Run the command with the standard streams moved off the test process's own (the
+        pytest-xdist channel among them), and end without the parent's exit handlers."""
+        code = 1
+        try:
+            os.setsid()
+            devnull = os.open(os.devnull, os.O_RDWR)
+            for fd, target in zip((0, 1, 2), (devnull, *(outputs or (devnull, devnull)))):
+                os.dup2(target, fd)
+            sys.stdin = open(0, closefd=False)
+            sys.stdout = open(1, "w", buffering=1, closefd=False)
+            sys.stderr = open(2, "w", buffering=1, closefd=False)
+            from demoformer.cli import main
+
+            code = main(argv)
+        except BaseException:
+            import traceback
+
+            traceback.print_exc()
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+
+    def poll(self) -> int | None:
+        """Its exit status once it has ended, else None."""
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self) -> int:
+        """Wait for it to end; its exit status."""
+        if self.returncode is None:
+            self.returncode = os.waitstatus_to_exitcode(os.waitpid(self.pid, 0)[1])
+        return self.returncode
+
+    def kill(self) -> None:
+        """SIGKILL it and every process of its session (its workers), and reap it."""
+        if self.returncode is None:
+            try:
+                os.killpg(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.wait()
+
+
+@pytest.fixture
+def forked_command() -> Iterator[Callable[..., ForkedCommand]]:
+    """``start(*argv, capture=False)``: a ``ForkedCommand`` running ``demoformer ARGV``; any
+    still running at the test's end is killed."""
+    started: list[ForkedCommand] = []
+
+    def start(*argv: Any, capture: bool = False) -> ForkedCommand:
+        started.append(ForkedCommand([str(a) for a in argv], capture))
+        return started[-1]
+
+    yield start
+    for command in started:
+        command.kill()
+        for stream in (command.stdout, command.stderr):
+            if stream is not None:
+                stream.close()

@@ -3,10 +3,6 @@ number of workers or interruptions; noise-injected (DART) collection records cle
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -52,28 +48,14 @@ def test_top_up_and_worker_count_give_identical_files(tmp_path, small_data):
         assert np.array_equal(x.obs, y.obs) and np.array_equal(x.actions, z.actions)
 
 
-def test_sigkill_midway_then_resume_matches_uninterrupted(tmp_path, small_data):
+def test_sigkill_midway_then_resume_matches_uninterrupted(tmp_path, small_data, forked_command):
     out = tmp_path / "killed"
-    cmd = [
-        sys.executable,
-        "-m",
-        "demoformer.cli",
-        "collect",
-        "--tasks",
-        "reach,push-v3",
-        "--num-demos",
-        "6",
-        "--out",
-        str(out),
-        "--workers",
-        "2",
-    ]
-    proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = forked_command("collect", "--tasks", "reach,push-v3", "--num-demos", "6", "--out", out,
+                          "--workers", "2")  # fmt: skip
     deadline = time.time() + 120
     while not list(out.glob("*.hdf5")) and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+        time.sleep(0.02)
+    proc.kill()  # with its workers
     for path in out.glob("*.hdf5"):  # whatever is there is complete and readable
         read_task_file(path)
     collect(["reach-v3", "push-v3"], out, num_demos=6, workers=2, progress_bar=False)

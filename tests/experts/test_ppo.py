@@ -4,11 +4,7 @@ experts folder feeding ``demoformer collect``, and refusals of mismatched expert
 from __future__ import annotations
 
 import json
-import os
 import shutil
-import signal
-import subprocess
-import sys
 import time
 from dataclasses import asdict, replace
 
@@ -138,21 +134,19 @@ def test_same_seed_same_expert_and_resume(tmp_path, short_experts):
                  "--timesteps", "800", "--hidden", "64"]) == 2  # fmt: skip
 
 
-def test_killed_training_resumes_from_its_last_evaluation(tmp_path):
+def test_killed_training_resumes_from_its_last_evaluation(tmp_path, forked_command):
     out = tmp_path / "experts"
     default = asdict(PPOConfig())
     options = [f"--{k.replace('_', '-')}={v}" for k, v in asdict(SHORT).items() if v != default[k]]
-    cmd = [sys.executable, "-m", "demoformer.cli", "expert", "train", "--tasks", "reach-v3",
-           "--out", str(out), *options]  # fmt: skip
-    proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
+    cmd = ["expert", "train", "--tasks", "reach-v3", "--out", str(out), *options]
+    proc = forked_command(*cmd)
     state = out / "reach-v3/training_state/state.safetensors"
     deadline = time.time() + 120
     while not state.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+        time.sleep(0.02)
+    proc.kill()
     assert state.exists() and not (out / "reach-v3/expert.json").exists()
-    assert main(cmd[3:]) == 0
+    assert main(cmd) == 0
     summary = read_experts_index(out)["reach-v3"]
     assert summary["timesteps"] == SHORT.timesteps
     steps = [json.loads(line)["step"] for line in (out / "reach-v3/metrics.jsonl").open()]

@@ -15,27 +15,36 @@ from demoformer.data.store import read_task_file
 from demoformer.errors import UserError
 from demoformer.io.lock import folder_lock, lock_holder
 
-HOLD = """import sys
+HOLD = """import signal, sys
 from demoformer.io.lock import folder_lock
+signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
 with folder_lock(sys.argv[1], "holder"):
     print("held", flush=True)
-    sys.stdin.read()
+    while True:
+        signal.pause()
 """
 
 
 def _holder(folder) -> subprocess.Popen:
-    """A process that holds ``folder``'s lock until its stdin is closed."""
-    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(folder)], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    return proc
+    """A process that holds ``folder``'s lock until ``_release``."""
+    return subprocess.Popen([sys.executable, "-c", HOLD, str(folder)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+
+
+def _release(holder: subprocess.Popen) -> int:
+    """End ``holder`` normally (a signal, not the end of a pipe: the forked commands of a test
+    hold copies of the test process's pipes); its exit status."""
+    holder.terminate()
+    return holder.wait()
 
 
 def _wait_held(proc: subprocess.Popen) -> None:
     assert proc.stdout.readline() == "held\n"
 
 
-def _wait_for_waiting(proc: subprocess.Popen, folder) -> str:
-    """The line in which ``proc`` says that it waits for ``folder`` (read as it comes)."""
+def _wait_for_waiting(proc, folder) -> str:
+    """The line in which ``proc`` (a ``subprocess.Popen`` or a ``ForkedCommand``) says that it
+    waits for ``folder`` (read as it comes)."""
     for line in proc.stderr:
         if "waiting for it to finish" in line:
             assert str(folder) in line
@@ -51,11 +60,9 @@ def test_second_holder_waits_for_the_first_then_goes_on(tmp_path):
     second = _holder(out)
     assert f"in use by pid {first.pid} (holder)" in _wait_for_waiting(second, out)
     assert second.poll() is None  # blocked, not gone
-    first.stdin.close()
-    assert first.wait() == 0
+    assert _release(first) == 0
     _wait_held(second)
-    second.stdin.close()
-    assert second.wait() == 0
+    assert _release(second) == 0
     assert lock_holder(out) is None
 
 
@@ -80,38 +87,32 @@ def test_lock_is_reentrant_and_a_refused_run_leaves_no_folder(tmp_path):
 
 
 @pytest.mark.parametrize("stage", ["train", "reproduce"])
-def test_train_and_reproduce_wait_for_a_held_folder(stage, tmp_path):
+def test_train_and_reproduce_wait_for_a_held_folder(stage, tmp_path, forked_command):
     out = tmp_path / "out"
     holder = _holder(out)
     _wait_held(holder)
     argv = ["--set", f"pretrain.out={out}"] if stage == "train" else ["--out", str(out)]
-    cmd = [sys.executable, "-m", "demoformer.cli", stage, "--profile", "smoke", *argv]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = forked_command(stage, "--profile", "smoke", *argv, capture=True)
     try:
         _wait_for_waiting(proc, out)
         assert sorted(p.name for p in out.iterdir()) == [".demoformer.lock"]  # nothing written
     finally:
         proc.kill()
-        proc.wait()
-        holder.stdin.close()
-        holder.wait()
+        _release(holder)
 
 
 @pytest.mark.sim
-def test_two_collections_into_one_folder_neither_lose_nor_double(tmp_path):
+def test_two_collections_into_one_folder_neither_lose_nor_double(tmp_path, forked_command):
     out = tmp_path / "data"
     holder = _holder(out)
     _wait_held(holder)
-    cmd = [sys.executable, "-m", "demoformer.cli", "collect", "--tasks", "reach-v3",
-           "--num-demos", "3", "--workers", "1", "--out", str(out)]  # fmt: skip
-    procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(2)]  # fmt: skip
+    cmd = ["collect", "--tasks", "reach-v3", "--num-demos", "3", "--workers", "1", "--out", out]
+    procs = [forked_command(*cmd, capture=True) for _ in range(2)]
     for proc in procs:
         _wait_for_waiting(proc, out)
-    holder.stdin.close()
-    holder.wait()
-    outputs = [proc.communicate()[0] for proc in procs]
-    assert [proc.returncode for proc in procs] == [0, 0]
+    _release(holder)
+    outputs = [proc.stdout.read() for proc in procs]
+    assert [proc.wait() for proc in procs] == [0, 0]
     assert sorted(outputs) == [
         f"added 0 demonstrations to 1 tasks in {out}\n",
         f"added 3 demonstrations to 1 tasks in {out}\n",

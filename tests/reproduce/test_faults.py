@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -68,20 +67,17 @@ class KillOnce:
 
 
 @pytest.mark.sim
-def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path):
+def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path, forked_command):
     out, data = local_run
     killed = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "demoformer.cli", "reproduce", "--profile", "smoke",
-           "--out", str(killed), "--data", str(data), "--set", f"grid.arms={ARMS}",
-           "--set", "parallel.workers=1"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = forked_command("reproduce", "--profile", "smoke", "--out", killed, "--data", data,
+                          "--set", f"grid.arms={ARMS}", "--set", "parallel.workers=1")  # fmt: skip
     deadline = time.time() + 180
     while time.time() < deadline and proc.poll() is None:
         if list((killed / "cells").rglob("eval.json")):
             break
-        time.sleep(0.1)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+        time.sleep(0.05)
+    proc.kill()
     finished = cell_results(killed)
     assert finished, "the reproduction was killed before any cell finished"
     killed_for = json.loads((killed / "reproduce.json").read_text())["wall_time_s"]
