@@ -104,9 +104,9 @@ def test_compile_failure_falls_back_to_eager(monkeypatch, toys):
     def broken(*args, **kwargs):
         raise RuntimeError("no compiler here")
 
+    monkeypatch.setattr(torch, "compile", lambda fn, **options: broken)  # fails on first call
     policy = build_policy(toys.POLICY)
     loss = TrainingLoss(policy, compile=True)
-    loss.compiled = dict.fromkeys(("forward", "encode", "decode"), broken)
     batch = PairSampler(toys.tasks(), np.random.default_rng(1)).batch(4)
     with pytest.warns(UserWarning, match="torch.compile failed"):
         value = loss(batch)

@@ -113,7 +113,7 @@ def test_reptile_beats_random_initialisation_on_sine_regression():
         def batch(self, size, task):
             return family.batch(size, task)
 
-    epochs = 100  # (its held-out loss ratio: 0.27 after 100 epochs, 0.32 after 300)
+    epochs = 50  # (its held-out loss ratio: 0.39 after 30 epochs, 0.25 after 50, 0.27 after 100)
     for epoch in range(epochs):
         tasks = [family.task() for _ in range(4)]
         reptile.meta_epoch(Sampler(), tasks, meta_lr=1.0 - 0.9 * epoch / epochs, device="cpu")
