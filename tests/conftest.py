@@ -179,20 +179,20 @@ def run_as_script(capsys, monkeypatch) -> Callable[..., tuple[int, str, str]]:
     return run
 
 
-class ForkedCommand:
-    """``demoformer ARGV`` in a child process forked from this test process, in a session of its
-    own: a process to kill or to make wait, without an interpreter's start and the imports of
-    torch and Meta-World (seconds each time). With ``capture``, its stdout and stderr come back
-    through pipes (``stdout``, ``stderr``: files to read as it writes); else they, like its
-    stdin, are ``/dev/null``."""
+class Forked:
+    """``target()`` in a child process forked from this test process, in a session of its own:
+    a process to kill or to make wait, without an interpreter's start and the imports of torch
+    and Meta-World (seconds each time). Its exit status is what ``target`` returns (0 for None).
+    With ``capture``, its stdout and stderr come back through pipes (``stdout``, ``stderr``:
+    files to read as it writes); else they, like its stdin, are ``/dev/null``."""
 
-    def __init__(self, argv: list[str], capture: bool = False):
+    def __init__(self, target: Callable[[], int | None], capture: bool = False):
         pipes = [os.pipe() for _ in range(2)] if capture else []
         self.pid = os.fork()
         if self.pid == 0:
             for read, _ in pipes:
                 os.close(read)
-            self._child(argv, [write for _, write in pipes])
+            self._child(target, [write for _, write in pipes])
         for _, write in pipes:
             os.close(write)
         self.stdout, self.stderr = (os.fdopen(read) for read, _ in pipes) if capture else (
@@ -200,21 +200,19 @@ class ForkedCommand:
         self.returncode: int | None = None
 
     @staticmethod
-    def _child(argv: list[str], outputs: list[int]) -> None:
-        """Run the command with the standard streams moved off the test process's own (the
+    def _child(target: Callable[[], int | None], outputs: list[int]) -> None:
+        """Run ``target`` with the standard streams moved off the test process's own (the
         pytest-xdist channel among them), and end without the parent's exit handlers."""
         code = 1
         try:
             os.setsid()
             devnull = os.open(os.devnull, os.O_RDWR)
-            for fd, target in zip((0, 1, 2), (devnull, *(outputs or (devnull, devnull)))):
-                os.dup2(target, fd)
+            for fd, stream in zip((0, 1, 2), (devnull, *(outputs or (devnull, devnull)))):
+                os.dup2(stream, fd)
             sys.stdin = open(0, closefd=False)
             sys.stdout = open(1, "w", buffering=1, closefd=False)
             sys.stderr = open(2, "w", buffering=1, closefd=False)
-            from demoformer.cli import main
-
-            code = main(argv)
+            code = target() or 0
         except BaseException:
             import traceback
 
@@ -249,18 +247,30 @@ class ForkedCommand:
 
 
 @pytest.fixture
-def forked_command() -> Iterator[Callable[..., ForkedCommand]]:
-    """``start(*argv, capture=False)``: a ``ForkedCommand`` running ``demoformer ARGV``; any
-    still running at the test's end is killed."""
-    started: list[ForkedCommand] = []
+def forked() -> Iterator[Callable[..., Forked]]:
+    """``start(target, capture=False)``: a ``Forked`` child running ``target()``; any still
+    running at the test's end is killed."""
+    started: list[Forked] = []
 
-    def start(*argv: Any, capture: bool = False) -> ForkedCommand:
-        started.append(ForkedCommand([str(a) for a in argv], capture))
+    def start(target: Callable[[], int | None], capture: bool = False) -> Forked:
+        started.append(Forked(target, capture))
         return started[-1]
 
     yield start
-    for command in started:
-        command.kill()
-        for stream in (command.stdout, command.stderr):
+    for child in started:
+        child.kill()
+        for stream in (child.stdout, child.stderr):
             if stream is not None:
                 stream.close()
+
+
+@pytest.fixture
+def forked_command(forked) -> Callable[..., Forked]:
+    """``start(*argv, capture=False)``: ``demoformer ARGV`` in a ``Forked`` child."""
+
+    def start(*argv: Any, capture: bool = False) -> Forked:
+        from demoformer.cli import main
+
+        return forked(lambda: main([str(a) for a in argv]), capture)
+
+    return start

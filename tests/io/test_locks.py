@@ -43,7 +43,7 @@ def _wait_held(proc: subprocess.Popen) -> None:
 
 
 def _wait_for_waiting(proc, folder) -> str:
-    """The line in which ``proc`` (a ``subprocess.Popen`` or a ``ForkedCommand``) says that it
+    """The line in which ``proc`` (a ``subprocess.Popen`` or a ``Forked`` child) says that it
     waits for ``folder`` (read as it comes)."""
     for line in proc.stderr:
         if "waiting for it to finish" in line:

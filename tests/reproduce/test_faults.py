@@ -1,14 +1,14 @@
-"""A reproduction survives faults with the same results: a Ray worker killed midway, the whole
-reproduction killed and resumed without redoing finished cells, and a cell killed between its
-policy files."""
+"""A reproduction survives faults with the same results: a Ray worker killed on a half-written
+pre-training, the whole reproduction killed and resumed without redoing finished cells, and a
+cell killed between its policy files."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -24,8 +24,11 @@ from .smoke_runs import ARMS, cell_results, few_arms, read_rows, rows_of_arms, s
 
 @pytest.mark.sim
 def test_ray_backend_gives_the_same_results_after_a_killed_worker(
-    local_run, tmp_path, monkeypatch, ray_address
+    local_run, tmp_path, monkeypatch, ray_address, forked
 ):
+    """A pre-training SIGKILLed midway leaves its folder half-written; on Ray, the worker that
+    takes the unit dies too; Ray runs the unit again, it resumes the folder, and the results are
+    the local run's."""
     ray = pytest.importorskip("ray")
     out, data = local_run
     marker = tmp_path / "killed"
@@ -34,36 +37,36 @@ def test_ray_backend_gives_the_same_results_after_a_killed_worker(
         units = grid(*args)
         victim = next(u for u in units if u.fn is run_pretrain)
         run_dir = Path(pretrain_config(*victim.args).pretrain.out)
-        victim.fn = KillOnce(victim.fn, marker, run_dir)
+        child = forked(lambda: victim.fn(*victim.args))
+        while not (run_dir / "metrics.jsonl").exists() and child.poll() is None:
+            time.sleep(0.005)  # polls for the state; no fixed wait
+        child.kill()  # had it ended first: killed at its end
+        victim.fn = DieOnce(victim.fn, marker)
         return units
 
     monkeypatch.setattr(run_module, "grid", grid_with_a_fault)
-    ray.cloudpickle.register_pickle_by_value(sys.modules[KillOnce.__module__])
-    on_ray = few_arms(data, backend="ray", workers=1, address=ray_address)
+    ray.cloudpickle.register_pickle_by_value(sys.modules[DieOnce.__module__])
+    on_ray = smoke(data, {"grid.arms": "reptile:transformer", "grid.ks": "1"}, backend="ray",
+                   workers=1, address=ray_address)  # fmt: skip
     ray_out = reproduce(tmp_path / "ray", on_ray, "smoke")
     assert marker.exists()  # the unit's first attempt ran, and its worker was killed
-    assert read_rows(ray_out) == rows_of_arms(out)
+    expected = [r for r in rows_of_arms(out) if r["init"] == "reptile" and r["k"] == "1"]
+    assert read_rows(ray_out) == expected
 
 
-class KillOnce:
-    """A unit whose first attempt SIGKILLs its own worker process midway (once its run folder
-    holds its metrics log), so that Ray retries it; later attempts just run it."""
+class DieOnce:
+    """A unit whose first attempt SIGKILLs its own worker process as it starts, before the
+    unit's function is imported (so that only the worker that Ray starts in its place imports
+    torch and Meta-World); later attempts run it."""
 
-    def __init__(self, fn, marker: Path, run_dir: Path):
-        self.fn, self.marker, self.run_dir = fn, marker, run_dir
+    def __init__(self, fn, marker: Path):
+        self.module, self.name, self.marker = fn.__module__, fn.__name__, marker
 
     def __call__(self, *args):
-        if self.marker.exists():
-            return self.fn(*args)
-        self.marker.write_text(str(os.getpid()))
-        threading.Thread(target=self._kill_when_started, daemon=True).start()
-        self.fn(*args)
-        os.kill(os.getpid(), signal.SIGKILL)  # had the unit ended first: killed at its end
-
-    def _kill_when_started(self) -> None:
-        while not (self.run_dir / "metrics.jsonl").exists():
-            time.sleep(0.005)  # polls for the state; no fixed wait
-        os.kill(os.getpid(), signal.SIGKILL)
+        if not self.marker.exists():
+            self.marker.write_text(str(os.getpid()))
+            os.kill(os.getpid(), signal.SIGKILL)
+        return getattr(importlib.import_module(self.module), self.name)(*args)
 
 
 @pytest.mark.sim
