@@ -88,7 +88,7 @@ def test_metaworld_evaluation_of_a_finetuned_run_agrees_with_ours(small_data, tm
     run = finetune(Config().override({
         "adapt.task": TASK, "adapt.num_demos": 6, "adapt.data": str(small_data),
         "adapt.init": "random", "adapt.out": str(tmp_path / "ft"), "policy.d_model": 32,
-        "policy.max_demo_tokens": 32, "adapt.steps": 200, "adapt.lr": 1e-2,
+        "policy.max_demo_tokens": 16, "adapt.steps": 200, "adapt.lr": 1e-2,
         "adapt.batch_size": 4,  # cheaper than 16 pairs, and as good (a third to a half succeed)
     }))  # fmt: skip
     n, horizon = 12, 100  # both protocols end an episode after 100 steps (successes come sooner)

@@ -19,18 +19,28 @@ from demoformer.reproduce.cells import Cell
 from demoformer.reproduce.grid import grid, pretrain_config, run_cell, run_pretrain
 from demoformer.reproduce.run import reproduce
 
-from .smoke_runs import ARMS, cell_results, few_arms, read_rows, rows_of_arms, smoke
+from .smoke_runs import ARMS, cell_results, data_copy, few_arms, read_rows, rows_of_arms, smoke
+
+ONE_CELL = {"grid.arms": "reptile:transformer", "grid.ks": "1"}
+"""The smoke grid cut to one pre-training and its cell."""
+
+
+@pytest.fixture
+def one_cell_here(small_data, tmp_path):
+    """``ONE_CELL`` reproduced in this process: its data (a copy) and its output folder."""
+    data = data_copy(small_data, tmp_path)
+    return data, reproduce(tmp_path / "here", smoke(data, ONE_CELL, workers=1), "smoke")
 
 
 @pytest.mark.sim
 def test_ray_backend_gives_the_same_results_after_a_killed_worker(
-    local_run, tmp_path, monkeypatch, ray_address, forked
+    one_cell_here, tmp_path, monkeypatch, ray_address, forked
 ):
     """A pre-training SIGKILLed midway leaves its folder half-written; on Ray, the worker that
     takes the unit dies too; Ray runs the unit again, it resumes the folder, and the results are
-    the local run's."""
+    those of the same grid run here."""
     ray = pytest.importorskip("ray")
-    out, data = local_run
+    data, here = one_cell_here
     marker = tmp_path / "killed"
 
     def grid_with_a_fault(*args):
@@ -46,12 +56,10 @@ def test_ray_backend_gives_the_same_results_after_a_killed_worker(
 
     monkeypatch.setattr(run_module, "grid", grid_with_a_fault)
     ray.cloudpickle.register_pickle_by_value(sys.modules[DieOnce.__module__])
-    on_ray = smoke(data, {"grid.arms": "reptile:transformer", "grid.ks": "1"}, backend="ray",
-                   workers=1, address=ray_address)  # fmt: skip
+    on_ray = smoke(data, ONE_CELL, backend="ray", workers=1, address=ray_address)
     ray_out = reproduce(tmp_path / "ray", on_ray, "smoke")
     assert marker.exists()  # the unit's first attempt ran, and its worker was killed
-    expected = [r for r in rows_of_arms(out) if r["init"] == "reptile" and r["k"] == "1"]
-    assert read_rows(ray_out) == expected
+    assert read_rows(ray_out) == read_rows(here)
 
 
 class DieOnce:
