@@ -236,6 +236,14 @@ class Forked:
             self.returncode = os.waitstatus_to_exitcode(os.waitpid(self.pid, 0)[1])
         return self.returncode
 
+    def kill_when(self, ready: Callable[[], Any], timeout: float = 120) -> None:
+        """``kill`` it as soon as ``ready()`` holds (or once it has ended by itself, or after
+        ``timeout`` seconds): polls for the state, no fixed wait."""
+        deadline = time.monotonic() + timeout
+        while not ready() and self.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        self.kill()
+
     def kill(self) -> None:
         """SIGKILL it and every process of its session (its workers), and reap it."""
         if self.returncode is None:

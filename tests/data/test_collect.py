@@ -3,7 +3,6 @@ number of workers or interruptions; noise-injected (DART) collection records cle
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -52,10 +51,7 @@ def test_sigkill_midway_then_resume_matches_uninterrupted(tmp_path, small_data, 
     out = tmp_path / "killed"
     proc = forked_command("collect", "--tasks", "reach,push-v3", "--num-demos", "6", "--out", out,
                           "--workers", "2")  # fmt: skip
-    deadline = time.time() + 120
-    while not list(out.glob("*.hdf5")) and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.02)
-    proc.kill()  # with its workers
+    proc.kill_when(lambda: list(out.glob("*.hdf5")))  # with its workers
     for path in out.glob("*.hdf5"):  # whatever is there is complete and readable
         read_task_file(path)
     collect(["reach-v3", "push-v3"], out, num_demos=6, workers=2, progress_bar=False)

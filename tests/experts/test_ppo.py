@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from dataclasses import asdict, replace
 
 import numpy as np
@@ -141,10 +140,7 @@ def test_killed_training_resumes_from_its_last_evaluation(tmp_path, forked_comma
     cmd = ["expert", "train", "--tasks", "reach-v3", "--out", str(out), *options]
     proc = forked_command(*cmd)
     state = out / "reach-v3/training_state/state.safetensors"
-    deadline = time.time() + 120
-    while not state.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.02)
-    proc.kill()
+    proc.kill_when(state.exists)
     assert state.exists() and not (out / "reach-v3/expert.json").exists()
     assert main(cmd) == 0
     summary = read_experts_index(out)["reach-v3"]

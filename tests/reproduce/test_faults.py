@@ -9,7 +9,6 @@ import json
 import os
 import signal
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -48,9 +47,7 @@ def test_ray_backend_gives_the_same_results_after_a_killed_worker(
         victim = next(u for u in units if u.fn is run_pretrain)
         run_dir = Path(pretrain_config(*victim.args).pretrain.out)
         child = forked(lambda: victim.fn(*victim.args))
-        while not (run_dir / "metrics.jsonl").exists() and child.poll() is None:
-            time.sleep(0.005)  # polls for the state; no fixed wait
-        child.kill()  # had it ended first: killed at its end
+        child.kill_when((run_dir / "metrics.jsonl").exists)  # had it ended first: at its end
         victim.fn = DieOnce(victim.fn, marker)
         return units
 
@@ -83,12 +80,7 @@ def test_killed_reproduction_resumes_without_redoing_cells(local_run, tmp_path, 
     killed = tmp_path / "killed"
     proc = forked_command("reproduce", "--profile", "smoke", "--out", killed, "--data", data,
                           "--set", f"grid.arms={ARMS}", "--set", "parallel.workers=1")  # fmt: skip
-    deadline = time.time() + 180
-    while time.time() < deadline and proc.poll() is None:
-        if list((killed / "cells").rglob("eval.json")):
-            break
-        time.sleep(0.05)
-    proc.kill()
+    proc.kill_when(lambda: list((killed / "cells").rglob("eval.json")), timeout=180)
     finished = cell_results(killed)
     assert finished, "the reproduction was killed before any cell finished"
     killed_for = json.loads((killed / "reproduce.json").read_text())["wall_time_s"]
