@@ -88,11 +88,12 @@ def test_metaworld_evaluation_of_a_finetuned_run_agrees_with_ours(small_data, tm
     run = finetune(Config().override({
         "adapt.task": TASK, "adapt.num_demos": 6, "adapt.data": str(small_data),
         "adapt.init": "random", "adapt.out": str(tmp_path / "ft"), "policy.d_model": 32,
-        "policy.max_demo_tokens": 16, "adapt.steps": 200, "adapt.lr": 1e-2,
-        "adapt.batch_size": 4,  # cheaper than 16 pairs, and as good (a third to a half succeed)
+        "policy.n_encoder_layers": 1, "policy.n_decoder_layers": 1, "policy.max_demo_tokens": 16,
+        "adapt.steps": 200, "adapt.lr": 1e-2, "adapt.batch_size": 4,  # a quarter to a third succeed
     }))  # fmt: skip
     n, horizon = 12, 100  # both protocols end an episode after 100 steps (successes come sooner)
-    envs = mt1_envs(TASK, 3, max_episode_steps=horizon)  # a quarter of the episodes side by side
+    envs = mt1_envs(TASK, 2, max_episode_steps=horizon)  # two episodes side by side: each MT1
+    # environment samples its 50 goals when built (0.7 s)
     theirs, *_ = evaluation(metaworld_agent(run, device="cpu"), envs, n)
     ours = evaluate(run, TASK, episodes=n, max_steps=horizon)["success_rate"]
     pooled = (theirs + ours) / 2

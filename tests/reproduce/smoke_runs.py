@@ -35,9 +35,10 @@ def read_rows(out):
         return list(csv.DictReader(f))
 
 
-def rows_of_arms(out):
-    """The rows of ``out``'s results that belong to the ``ARMS``."""
-    return [r for r in read_rows(out) if f"{r['init']}:{r['arch']}" in ARMS.split(",")]
+def rows_of_arms(out, arms: str = ARMS, ks: str | None = None):
+    """The rows of ``out``'s results that belong to the ``arms`` (at the ``ks``: all if None)."""
+    return [r for r in read_rows(out) if f"{r['init']}:{r['arch']}" in arms.split(",")
+            and (ks is None or r["k"] in ks.split(","))]  # fmt: skip
 
 
 def cell_results(out):

@@ -7,39 +7,34 @@ from __future__ import annotations
 import importlib
 import json
 import os
+import pickle
 import signal
 import sys
 from pathlib import Path
 
 import pytest
 
+from demoformer.backends import Unit
 from demoformer.reproduce import run as run_module
 from demoformer.reproduce.cells import Cell
 from demoformer.reproduce.grid import grid, pretrain_config, run_cell, run_pretrain
 from demoformer.reproduce.run import reproduce
 
-from .smoke_runs import ARMS, cell_results, data_copy, few_arms, read_rows, rows_of_arms, smoke
+from .smoke_runs import ARMS, cell_results, few_arms, read_rows, rows_of_arms, smoke
 
 ONE_CELL = {"grid.arms": "reptile:transformer", "grid.ks": "1"}
 """The smoke grid cut to one pre-training and its cell."""
 
 
-@pytest.fixture
-def one_cell_here(small_data, tmp_path):
-    """``ONE_CELL`` reproduced in this process: its data (a copy) and its output folder."""
-    data = data_copy(small_data, tmp_path)
-    return data, reproduce(tmp_path / "here", smoke(data, ONE_CELL, workers=1), "smoke")
-
-
 @pytest.mark.sim
 def test_ray_backend_gives_the_same_results_after_a_killed_worker(
-    one_cell_here, tmp_path, monkeypatch, ray_address, forked
+    local_run, tmp_path, monkeypatch, ray_address, forked
 ):
     """A pre-training SIGKILLed midway leaves its folder half-written; on Ray, the worker that
     takes the unit dies too; Ray runs the unit again, it resumes the folder, and the results are
-    those of the same grid run here."""
+    those of the same cell in the smoke reproduction run here."""
     ray = pytest.importorskip("ray")
-    data, here = one_cell_here
+    here, data = local_run
     marker = tmp_path / "killed"
 
     def grid_with_a_fault(*args):
@@ -48,7 +43,7 @@ def test_ray_backend_gives_the_same_results_after_a_killed_worker(
         run_dir = Path(pretrain_config(*victim.args).pretrain.out)
         child = forked(lambda: victim.fn(*victim.args))
         child.kill_when((run_dir / "metrics.jsonl").exists)  # had it ended first: at its end
-        victim.fn = DieOnce(victim.fn, marker)
+        victim.fn, victim.args = DieOnce(victim, marker), ()
         return units
 
     monkeypatch.setattr(run_module, "grid", grid_with_a_fault)
@@ -56,22 +51,24 @@ def test_ray_backend_gives_the_same_results_after_a_killed_worker(
     on_ray = smoke(data, ONE_CELL, backend="ray", workers=1, address=ray_address)
     ray_out = reproduce(tmp_path / "ray", on_ray, "smoke")
     assert marker.exists()  # the unit's first attempt ran, and its worker was killed
-    assert read_rows(ray_out) == read_rows(here)
+    assert read_rows(ray_out) == rows_of_arms(here, ONE_CELL["grid.arms"], ONE_CELL["grid.ks"])
 
 
 class DieOnce:
     """A unit whose first attempt SIGKILLs its own worker process as it starts, before the
-    unit's function is imported (so that only the worker that Ray starts in its place imports
-    torch and Meta-World); later attempts run it."""
+    unit's function and arguments are unpickled (so that only the worker that Ray starts in its
+    place imports torch and Meta-World, which the arguments' configuration classes need);
+    later attempts run it."""
 
-    def __init__(self, fn, marker: Path):
-        self.module, self.name, self.marker = fn.__module__, fn.__name__, marker
+    def __init__(self, unit: Unit, marker: Path):
+        self.module, self.name, self.marker = unit.fn.__module__, unit.fn.__name__, marker
+        self.args = pickle.dumps(unit.args)
 
-    def __call__(self, *args):
+    def __call__(self):
         if not self.marker.exists():
             self.marker.write_text(str(os.getpid()))
             os.kill(os.getpid(), signal.SIGKILL)
-        return getattr(importlib.import_module(self.module), self.name)(*args)
+        return getattr(importlib.import_module(self.module), self.name)(*pickle.loads(self.args))
 
 
 @pytest.mark.sim
