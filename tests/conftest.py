@@ -5,6 +5,7 @@ MuJoCo (or uses a simulated dataset) must carry ``@pytest.mark.sim``, so that
 
 from __future__ import annotations
 
+import gc
 import importlib.util
 import json
 import os
@@ -128,10 +129,22 @@ def start_ray_head() -> Path:
 
 def pytest_collection_finish(session) -> None:
     """Start the Ray instance as soon as a selected test needs it (``ray_address``), so that its
-    start-up, seconds of daemon processes, overlaps the tests that run before."""
+    start-up, seconds of daemon processes, overlaps the tests that run before; and move what
+    collection imported (torch, Meta-World: millions of objects that live to the end) out of
+    the garbage collector's sight (``gc.freeze``), so that its full collections during the
+    tests walk only what the tests create."""
     needed = any("ray_address" in getattr(item, "fixturenames", ()) for item in session.items)
     if needed and importlib.util.find_spec("ray") is not None:
         start_ray_head()
+    gc.freeze()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config) -> None:
+    """Freeze every object before the interpreter ends: its last collections would otherwise
+    walk all that torch created, for a second in each pytest-xdist worker, which the run waits
+    for; the operating system frees the memory either way."""
+    gc.freeze()
 
 
 @pytest.fixture(scope="session")
