@@ -94,6 +94,9 @@ class Toys:
     """``POLICY`` as dotted overrides."""
     TASKS = ("reach-v3", "button-press-v3", *PICK_VAL)
     """Two of reach-to-pick-place's reach train tasks and its three validation tasks."""
+    SHORT = {"steps": 4, "eval_every": 4}
+    """``pretrain_config``'s options for four steps and one validation at their end: for the
+    tests that compare the weights of runs, not their curves or resuming."""
     Interrupt = Interrupt
 
     @staticmethod

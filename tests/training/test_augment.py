@@ -93,7 +93,8 @@ def test_pretraining_with_obs_noise_is_seeded_and_differs_from_clean(
 ):
     runs = {}
     for name, noise in (("a", 0.2), ("b", 0.2), ("clean", 0.0)):
-        config = toys.pretrain_config(toy_data, tmp_path / name, method=method, obs_noise=noise)
+        config = toys.pretrain_config(toy_data, tmp_path / name, method=method, obs_noise=noise,
+                                      **toys.SHORT)  # fmt: skip
         runs[name] = train(config, progress_bar=False)
     assert toys.same(toys.weights(runs["a"]), toys.weights(runs["b"]))
     assert not toys.same(toys.weights(runs["a"]), toys.weights(runs["clean"]))
@@ -203,8 +204,8 @@ def test_pretraining_with_translation_and_demo_dropout_is_seeded_and_recorded(
 ):
     runs = {}
     for name, value in (("a", 0.05), ("b", 0.05), ("clean", 0.0)):
-        config = toys.pretrain_config(toy_data, tmp_path / name, method="multitask",
-                                      translate=value, demo_dropout=4 * value)  # fmt: skip
+        options = {"translate": value, "demo_dropout": 4 * value, **toys.SHORT}
+        config = toys.pretrain_config(toy_data, tmp_path / name, method="multitask", **options)
         runs[name] = train(config, progress_bar=False)
     assert toys.same(toys.weights(runs["a"]), toys.weights(runs["b"]))
     assert not toys.same(toys.weights(runs["a"]), toys.weights(runs["clean"]))

@@ -26,7 +26,8 @@ def test_sgd_and_adam_without_momentum_take_their_textbook_first_step():
 @pytest.mark.parametrize("kind", ["adam-beta1-0", "sgd"])
 def test_each_inner_optimizer_trains_reproducibly_and_differently(toys, toy_data, tmp_path, kind):
     def run(name: str, inner: str):
-        config = toys.pretrain_config(toy_data, tmp_path / name, method="reptile", patience=0)
+        config = toys.pretrain_config(toy_data, tmp_path / name, method="reptile", patience=0,
+                                      **toys.SHORT)  # fmt: skip
         config = config.override({"pretrain.reptile.inner_optimizer": inner})
         return toys.weights(train(config, progress_bar=False))
 
