@@ -18,8 +18,8 @@ run: $(STAMP)
 	$(BIN)/demoformer reproduce --profile $(PROFILE) --out $(OUT)
 
 # Tests run on pytest-xdist, one test process a core (pyproject.toml's addopts; `-n 0` runs
-# them serially): on the idle 2-core machine the suite took 80 s against 292 s serially before,
-# and the not-sim tests 17 s against 42 s serially (docs/development.md).
+# them serially): on the idle 2-core machine the suite took 80-91 s against 266 s serially
+# before, and the not-sim tests 18-19 s against 27 s (docs/development.md).
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests
 
