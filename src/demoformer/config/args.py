@@ -49,9 +49,16 @@ def field_kind(cls: type, name: str) -> tuple[type, tuple]:
         return str, typing.get_args(hint)
     if typing.get_origin(hint) in (list, dict):
         return typing.get_origin(hint), ()
-    choices = next((f.metadata["choices"] for f in dataclasses.fields(cls)
-                    if f.name == name and "choices" in f.metadata), None)  # fmt: skip
+    choices = _choices(cls, name)
     return hint, tuple(choices()) if choices else ()
+
+
+@cache
+def _choices(cls: type, name: str) -> Any:
+    """The function that field ``name`` of dataclass ``cls`` names for its choices (a
+    registry's names, read at each call), or None."""
+    return next((f.metadata["choices"] for f in dataclasses.fields(cls)
+                 if f.name == name and "choices" in f.metadata), None)  # fmt: skip
 
 
 def item_kind(cls: type, name: str) -> type:

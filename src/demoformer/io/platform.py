@@ -4,6 +4,7 @@ the study scripts) does not pay for importing it."""
 
 from __future__ import annotations
 
+from functools import cache
 from importlib import metadata
 from typing import TYPE_CHECKING
 
@@ -16,14 +17,20 @@ PROVENANCE_PACKAGES = ("demoformer", "metaworld", "mujoco", "torch", "numpy", "h
 
 
 def package_versions() -> dict[str, str | None]:
-    """Installed versions of the packages that decide whether a result reproduces."""
-    versions: dict[str, str | None] = {}
-    for name in PROVENANCE_PACKAGES:
+    """Installed versions of the packages that decide whether a result reproduces (read once a
+    process: each lookup scans the installed distributions, and every checkpoint records them)."""
+    return dict(_installed_versions())
+
+
+@cache
+def _installed_versions() -> tuple[tuple[str, str | None], ...]:
+    def version(name: str) -> str | None:
         try:
-            versions[name] = metadata.version(name)
+            return metadata.version(name)
         except metadata.PackageNotFoundError:
-            versions[name] = None
-    return versions
+            return None
+
+    return tuple((name, version(name)) for name in PROVENANCE_PACKAGES)
 
 
 def resolve_device(name: str) -> torch.device:
