@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import difflib
 import random
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
-
-from metaworld import env_dict
 
 from demoformer.errors import UserError
 
@@ -93,35 +92,45 @@ def _metaworld_split(benchmark: str, num_validation: int, seed: int) -> Setting:
 
 @cache
 def metaworld_benchmark_tasks(benchmark: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """(train, test) task names that the ``metaworld`` package defines for ML10 or ML45."""
+    """(train, test) task names that the ``metaworld`` package defines for ML10 or ML45 (its
+    environment classes load here, not when the catalog is imported: 0.45 s)."""
+    from metaworld import env_dict
+
     dicts = {"ML10": (env_dict.ML10_V3["train"], env_dict.ML10_V3["test"]),
              "ML45": (env_dict.ML45_V3["train"], env_dict.ML45_V3["test"])}  # fmt: skip
     train, test = dicts[benchmark]
     return tuple(train), tuple(test)
 
 
-@cache
+_WITHIN_PUSH_TEST = _v3("push-wall", "sweep-into", "door-close", "faucet-open", "plate-slide-side")
+_SETTINGS: dict[str, Callable[[], Setting]] = {
+    "within-push": lambda: _setting_from(
+        "within-push", CATEGORIES["push"], _PUSH_VAL, _WITHIN_PUSH_TEST
+    ),
+    "push-to-pick-place": lambda: _setting_from(
+        "push-to-pick-place", CATEGORIES["push"], PICK_VAL, _PICK_TEST
+    ),
+    "reach-to-pick-place": lambda: _setting_from(
+        "reach-to-pick-place", CATEGORIES["reach"], PICK_VAL, _PICK_TEST
+    ),
+    "ml10": lambda: _metaworld_split("ML10", num_validation=1, seed=0),
+    "ml45": lambda: _metaworld_split("ML45", num_validation=5, seed=0),
+}
+"""How each transfer setting is built, by name (the ML ones read Meta-World's lists)."""
+SETTING_NAMES = tuple(_SETTINGS)
+
+
 def settings() -> dict[str, Setting]:
     """All transfer settings by name."""
-    push, reach = CATEGORIES["push"], CATEGORIES["reach"]
-    within_push_test = _v3(
-        "push-wall", "sweep-into", "door-close", "faucet-open", "plate-slide-side"
-    )
-    return {
-        "within-push": _setting_from("within-push", push, _PUSH_VAL, within_push_test),
-        "push-to-pick-place": _setting_from("push-to-pick-place", push, PICK_VAL, _PICK_TEST),
-        "reach-to-pick-place": _setting_from("reach-to-pick-place", reach, PICK_VAL, _PICK_TEST),
-        "ml10": _metaworld_split("ML10", num_validation=1, seed=0),
-        "ml45": _metaworld_split("ML45", num_validation=5, seed=0),
-    }
+    return {name: get_setting(name) for name in SETTING_NAMES}
 
 
+@cache
 def get_setting(name: str) -> Setting:
     """The setting called ``name``, or a one-line error suggesting the closest names."""
-    all_settings = settings()
-    if name not in all_settings:
-        raise UserError(f"unknown setting {name!r}{suggest(name, all_settings)}")
-    return all_settings[name]
+    if name not in _SETTINGS:
+        raise UserError(f"unknown setting {name!r}{suggest(name, SETTING_NAMES)}")
+    return _SETTINGS[name]()
 
 
 def suggest(name: str, choices) -> str:
