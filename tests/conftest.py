@@ -19,7 +19,6 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import mujoco
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -58,13 +57,14 @@ def _one_torch_thread():
 
 @pytest.fixture(autouse=True)
 def _no_simulation_unless_marked(request, monkeypatch):
-    """In a test without the ``sim`` marker, stepping MuJoCo is an error."""
+    """In a test without the ``sim`` marker, stepping MuJoCo is an error. (MuJoCo is imported
+    by the first test, not by this file: pytest-xdist's controller process runs no test.)"""
     if request.node.get_closest_marker("sim") is None:
 
         def refuse(*args, **kwargs):
             raise RuntimeError(f"{request.node.nodeid} steps MuJoCo: mark it @pytest.mark.sim")
 
-        monkeypatch.setattr(mujoco, "mj_step", refuse)
+        monkeypatch.setattr("mujoco.mj_step", refuse)
 
 
 def session_folder(tmp_path_factory, name: str) -> Path:
