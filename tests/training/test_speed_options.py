@@ -111,7 +111,7 @@ def test_compile_failure_falls_back_to_eager(monkeypatch, toys):
     with pytest.warns(UserWarning, match="torch.compile failed"):
         value = loss(batch)
     assert loss.compiled is None
-    assert float(value) == float(batch_loss(policy, batch))
+    assert value.item() == batch_loss(policy, batch).item()
 
 
 def test_configs_saved_before_the_speed_options_read_them_at_their_defaults():
