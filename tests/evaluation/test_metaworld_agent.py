@@ -92,8 +92,8 @@ def test_metaworld_evaluation_of_a_finetuned_run_agrees_with_ours(small_data, tm
         "adapt.steps": 200, "adapt.lr": 1e-2, "adapt.batch_size": 4,  # a quarter to a third succeed
     }))  # fmt: skip
     n, horizon = 12, 100  # both protocols end an episode after 100 steps (successes come sooner)
-    envs = mt1_envs(TASK, 2, max_episode_steps=horizon)  # two episodes side by side: each MT1
-    # environment samples its 50 goals when built (0.7 s)
+    # two episodes side by side: each MT1 environment samples its 50 goals when built (0.7 s)
+    envs = mt1_envs(TASK, 2, max_episode_steps=horizon)
     theirs, *_ = evaluation(metaworld_agent(run, device="cpu"), envs, n)
     ours = evaluate(run, TASK, episodes=n, max_steps=horizon)["success_rate"]
     pooled = (theirs + ours) / 2
